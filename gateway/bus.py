@@ -1,0 +1,75 @@
+"""Bus specs and opening python-can buses.
+
+A bus spec is ``INTERFACE:CHANNEL[@BITRATE]`` (``virtual:rig0``, ``socketcan:vcan0``,
+``pcan:PCAN_USBBUS1@500000``). It is parsed here and nowhere else; every command and API takes one.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import can
+
+_SPEC = re.compile(r"^(?P<interface>[A-Za-z0-9_]+):(?P<channel>[^@]+?)(?:@(?P<bitrate>[^@]*))?$")
+_SI = {"": 1, "k": 1_000, "K": 1_000, "M": 1_000_000}
+
+
+class BusSpecError(ValueError):
+    """A bus spec that cannot be parsed or opened; the message is one line for the user."""
+
+
+@dataclass(frozen=True)
+class BusSpec:
+    interface: str
+    channel: str
+    bitrate: int | None = None
+
+    @classmethod
+    def parse(cls, text: "str | BusSpec") -> "BusSpec":
+        if isinstance(text, BusSpec):
+            return text
+        m = _SPEC.match(str(text).strip())
+        if not m:
+            raise BusSpecError(
+                f"bus spec {text!r}: expected INTERFACE:CHANNEL[@BITRATE], e.g. virtual:rig0 or socketcan:vcan0@1000000")
+        interface = m["interface"].lower()
+        if interface not in can.VALID_INTERFACES:
+            known = ", ".join(sorted(can.VALID_INTERFACES))
+            raise BusSpecError(f"bus spec {text!r}: unknown interface {interface!r} (python-can knows: {known})")
+        bitrate = None
+        if m["bitrate"] is not None:
+            bitrate = _parse_bitrate(m["bitrate"], text)
+        return cls(interface, m["channel"], bitrate)
+
+    def __str__(self) -> str:
+        return f"{self.interface}:{self.channel}" + (f"@{self.bitrate}" if self.bitrate else "")
+
+
+def _parse_bitrate(raw: str, text) -> int:
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)([kKM]?)(?:bit/s|bps)?", raw.strip())
+    if not m:
+        raise BusSpecError(f"bus spec {text!r}: bitrate {raw!r} is not a number (e.g. 1000000, 500k, 1M)")
+    value = int(round(float(m[1]) * _SI[m[2]]))
+    if not 5_000 <= value <= 8_000_000:
+        raise BusSpecError(f"bus spec {text!r}: bitrate {value} bit/s is outside 5 kbit/s .. 8 Mbit/s")
+    return value
+
+
+def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, **kwargs) -> can.BusABC:
+    """Open a python-can bus for a spec.
+
+    On ``virtual`` the bitrate is not given to python-can (it has no wire); timestamps given by the
+    sender are kept (``preserve_timestamps``) so lockstep runs can stamp frames in simulated time.
+    """
+    spec = BusSpec.parse(spec)
+    options = dict(kwargs)
+    if spec.interface == "virtual":
+        options.setdefault("preserve_timestamps", True)
+    elif spec.bitrate is not None:
+        options.setdefault("bitrate", spec.bitrate)
+    try:
+        return can.Bus(interface=spec.interface, channel=spec.channel,
+                       receive_own_messages=receive_own_messages, **options)
+    except (can.CanError, OSError, ImportError, ValueError, NotImplementedError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BusSpecError(f"bus {spec}: cannot open: {reason}") from exc
