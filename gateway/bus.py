@@ -55,11 +55,14 @@ def _parse_bitrate(raw: str, text) -> int:
     return value
 
 
-def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, **kwargs) -> can.BusABC:
+def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, wire_clock: str = "wall",
+             stuffing: str = "exact", **kwargs) -> can.BusABC:
     """Open a python-can bus for a spec.
 
-    On ``virtual`` the bitrate is not given to python-can (it has no wire); timestamps given by the
-    sender are kept (``preserve_timestamps``) so lockstep runs can stamp frames in simulated time.
+    On ``virtual``, timestamps given by the sender are kept (``preserve_timestamps``) so lockstep runs stamp
+    frames in simulated time: every frame sent through such a bus must carry its timestamp. A bitrate on
+    ``virtual`` adds the wire-time model (gateway.wire) on ``wire_clock`` ("sim" in lockstep, "wall" in real
+    time); elsewhere the bitrate goes to the interface.
     """
     spec = BusSpec.parse(spec)
     options = dict(kwargs)
@@ -68,8 +71,12 @@ def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, **kwa
     elif spec.bitrate is not None:
         options.setdefault("bitrate", spec.bitrate)
     try:
-        return can.Bus(interface=spec.interface, channel=spec.channel,
-                       receive_own_messages=receive_own_messages, **options)
+        bus = can.Bus(interface=spec.interface, channel=spec.channel,
+                      receive_own_messages=receive_own_messages, **options)
+        if spec.interface == "virtual" and spec.bitrate:
+            from gateway.wire import WiredBus, wire_for
+            bus = WiredBus(bus, wire_for(spec.channel, spec.bitrate, stuffing, wire_clock))
+        return bus
     except (can.CanError, OSError, ImportError, ValueError, NotImplementedError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BusSpecError(f"bus {spec}: cannot open: {reason}") from exc

@@ -1,0 +1,162 @@
+"""The drive-side set-point generators of the CiA 402 modes, in SI on the motor side (rad, rad/s, rad/s²).
+
+A real drive runs its profile generator in firmware and hands the demand to its position or velocity loop; so
+do these: once per cycle they turn the mode's objects into an ``FmuCommand`` that the servo FMU's loops follow.
+Cyclic modes (CSP/CSV/CST) pass the master's set-points through; profile position/velocity plan with Ruckig
+(acceleration-limited, i.e. trapezoidal, unless a jerk-limited profile is asked for); homing searches for the
+home switch or the encoder's index pulse by moving the axis, exactly as the physical drive would.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+
+# FMU control modes (the FMU's IN_MODE): which loop the demand closes.
+FMU_OFF, FMU_POSITION, FMU_VELOCITY, FMU_TORQUE = 0, 1, 2, 3
+
+
+@dataclass
+class FmuCommand:
+    """What the drive's loops get for the next cycle (motor side, SI)."""
+    mode: int = FMU_OFF
+    position: float = 0.0
+    velocity: float = 0.0
+    torque: float = 0.0
+    brake: bool = True
+
+
+class ProfileGenerator:
+    """1-DoF Ruckig on the motor position: PP moves, PV ramps, stop ramps. State: the demand (p, v, a)."""
+
+    def __init__(self, cycle: float) -> None:
+        self.cycle = cycle
+        self._otg = Ruckig(1, cycle)
+        self._inp = InputParameter(1)
+        self._out = OutputParameter(1)
+        self.position = 0.0
+        self.velocity = 0.0
+        self.acceleration = 0.0
+        self.active = False
+        self.finished = True
+
+    def reset(self, position: float, velocity: float = 0.0) -> None:
+        self.position, self.velocity, self.acceleration = position, velocity, 0.0
+        self.active, self.finished = False, True
+
+    def move_to(self, target: float, v_max: float, a_max: float, d_max: float, j_max: float = math.inf) -> None:
+        inp = self._inp
+        inp.control_interface = ControlInterface.Position
+        inp.target_position = [target]
+        inp.target_velocity = [0.0]
+        self._limits(v_max, a_max, d_max, j_max)
+        self.active, self.finished = True, False
+
+    def ramp_to_velocity(self, target: float, a_max: float, d_max: float, j_max: float = math.inf) -> None:
+        inp = self._inp
+        inp.control_interface = ControlInterface.Velocity
+        inp.target_velocity = [target]
+        inp.target_acceleration = [0.0]
+        self._limits(max(abs(target), abs(self.velocity), 1e-9), a_max, d_max, j_max)
+        self.active, self.finished = True, False
+
+    def _limits(self, v_max: float, a_max: float, d_max: float, j_max: float) -> None:
+        inp = self._inp
+        inp.max_velocity = [max(v_max, 1e-9)]
+        # Ruckig's min_acceleration carries the deceleration limit; both must be non-zero
+        inp.max_acceleration = [max(a_max, 1e-9)]
+        inp.min_acceleration = [-max(d_max, 1e-9)]
+        inp.max_jerk = [j_max if j_max > 0 else math.inf]
+
+    def step(self) -> None:
+        if not self.active:
+            self.velocity = self.acceleration = 0.0
+            return
+        inp, out = self._inp, self._out
+        inp.current_position = [self.position]
+        inp.current_velocity = [self.velocity]
+        # infinite jerk: the acceleration is free to jump, so do not carry it into the next plan
+        inp.current_acceleration = [self.acceleration if math.isfinite(inp.max_jerk[0]) else 0.0]
+        result = self._otg.update(inp, out)
+        if result not in (Result.Working, Result.Finished):
+            # a plan Ruckig refuses (limits of zero, NaN): stop where we are rather than jump
+            self.velocity = self.acceleration = 0.0
+            self.active, self.finished = False, True
+            return
+        self.position, self.velocity, self.acceleration = (out.new_position[0], out.new_velocity[0],
+                                                           out.new_acceleration[0])
+        if result is Result.Finished:
+            self.finished = True
+            if inp.control_interface is ControlInterface.Position:
+                self.position, self.velocity, self.acceleration = inp.target_position[0], 0.0, 0.0
+                self.active = False
+
+
+class Homing:
+    """Homing methods on the physical home switch and index pulse (CiA 402 methods 3, 4, 19, 20, 33, 34, 35, 37).
+
+    The search runs the axis in velocity mode; the home position comes from the switch edge or from the motor
+    position the FMU latched at the index pulse, so it is exact to the encoder's resolution.
+    """
+
+    METHODS = (3, 4, 19, 20, 33, 34, 35, 37)
+
+    def __init__(self) -> None:
+        self.method = 0
+        self.phase = "idle"       # idle | switch | index | stopping | done | error
+        self.error = ""
+        self.home_motor_position = None   # motor rad where the home position lies
+        self._index_count0 = 0
+        self._switch0 = False
+        self.direction = 1.0
+
+    @property
+    def attained(self) -> bool:
+        return self.phase == "done"
+
+    @property
+    def running(self) -> bool:
+        return self.phase in ("switch", "index", "stopping")
+
+    def start(self, method: int, home_switch: bool, index_count: int) -> None:
+        self.method, self.error, self.home_motor_position = method, "", None
+        if method not in self.METHODS:
+            self.phase, self.error = "error", f"homing method {method} not supported"
+            return
+        self._index_count0 = index_count
+        if method in (35, 37):
+            self.phase = "done"
+            return
+        if method in (33, 34):
+            self.direction = 1.0 if method == 34 else -1.0
+            self.phase = "index"
+            return
+        # 3/19: positive home switch: move positive while the switch is off, negative while it is on;
+        # 4/20: the same, edge approached the other way.
+        self._switch0 = home_switch
+        self.direction = (-1.0 if home_switch else 1.0) if method in (3, 19) else (1.0 if home_switch else -1.0)
+        self.phase = "switch"
+
+    def update(self, home_switch: bool, index_count: int, index_latch: float, motor_position: float) -> None:
+        """Advance the search with this cycle's inputs."""
+        if self.phase == "switch":
+            if home_switch != self._switch0:
+                if self.method in (19, 20):
+                    self.home_motor_position = motor_position
+                    self.phase = "stopping"
+                else:
+                    # 3/4: from the switch edge, on to the next index pulse in the same direction
+                    self._index_count0 = index_count
+                    self.phase = "index"
+        elif self.phase == "index":
+            if index_count != self._index_count0:
+                self.home_motor_position = index_latch
+                self.phase = "stopping"
+
+    def stopped(self) -> None:
+        if self.phase == "stopping":
+            self.phase = "done"
+
+    def abort(self, reason: str) -> None:
+        self.phase, self.error = "error", reason
