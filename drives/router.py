@@ -1,0 +1,77 @@
+"""One python-can bus for all the nodes of a plant (DESIGN §7: one bus instance per side).
+
+The router routes NMT (broadcast and addressed), SDO requests, RPDOs (kept up to date when a node's
+0x14xx changes) to the nodes, and SYNC: each node first applies its latched synchronous RPDOs, then
+``on_sync(counter, timestamp)`` tells the plant, which steps and calls ``send_sync_tpdos`` on its nodes.
+Remote frames, error frames and 29-bit frames are not CANopen traffic of these nodes and are ignored.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import can
+
+
+class Router:
+    def __init__(self, bus: can.BusABC, *, on_sync: Callable[[int | None, float], None] | None = None):
+        self.bus = bus
+        self.on_sync = on_sync
+        self.devices: list = []
+        self._routes: dict[int, object] = {}
+        self._sync_ids: frozenset[int] = frozenset()
+
+    def add(self, device) -> None:
+        if any(d.node_id == device.node_id for d in self.devices):
+            raise ValueError(f"node {device.node_id} is already on this router")
+        self.devices.append(device)
+        device.on_routes_changed = self._rebuild
+        self._rebuild()
+
+    def _rebuild(self, _device=None) -> None:
+        routes: dict[int, object] = {}
+        for d in self.devices:
+            for cob in d.rx_cob_ids():
+                routes.setdefault(cob, d)
+        self._routes = routes
+        self._sync_ids = frozenset(d.sync_cob_id for d in self.devices)
+
+    def dispatch(self, msg: can.Message) -> bool:
+        if msg.is_remote_frame or msg.is_error_frame or msg.is_extended_id:
+            return False
+        cob = msg.arbitration_id
+        dev = self._routes.get(cob)
+        if dev is not None:
+            return dev.handle(cob, msg.data)
+        if cob in self._sync_ids:
+            data = msg.data
+            counter = data[0] if len(data) else None
+            for d in self.devices:
+                if d.sync_cob_id == cob:
+                    d.sync_received(counter)
+            if self.on_sync is not None:
+                self.on_sync(counter, msg.timestamp)
+            return True
+        if cob == 0:
+            handled = False
+            for d in self.devices:
+                handled = d.handle(0, msg.data) or handled
+            return handled
+        return False
+
+    def poll(self, timeout: float = 0.0) -> int:
+        """Receive and dispatch until the bus is empty (waiting at most ``timeout`` s for the first
+        frame); returns the number of frames received."""
+        recv = self.bus.recv
+        msg = recv(timeout)
+        n = 0
+        while msg is not None:
+            n += 1
+            self.dispatch(msg)
+            msg = recv(0)
+        return n
+
+    def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
+        """What devices transmit through; ``timestamp`` (virtual bus) is the simulated time of the frame."""
+        self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False,
+                                  timestamp=time.time() if timestamp is None else timestamp, check=False))
