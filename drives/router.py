@@ -75,3 +75,44 @@ class Router:
         """What devices transmit through; ``timestamp`` (virtual bus) is the simulated time of the frame."""
         self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False,
                                   timestamp=time.time() if timestamp is None else timestamp, check=False))
+
+
+class RouterThread:
+    """Pump a router from a background thread (an external controller's bus, or a test peer that blocks,
+    like canopen's RemoteNode). ``tick=True`` also advances each device's timers on its clock.
+    Use as a context manager; ``stop()`` joins the thread."""
+
+    def __init__(self, router: Router, *, poll: float = 0.002, tick: bool = False):
+        import threading
+        self.router = router
+        self._poll = poll
+        self._tick = tick
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="router", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.router.poll(self._poll)
+                if self._tick:
+                    for d in self.router.devices:
+                        d.tick(d.clock())
+        except BaseException as exc:   # kept for the owner: a dead pump must not go unnoticed
+            self.error = exc
+
+    def start(self) -> "RouterThread":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        if self.error is not None:
+            raise RuntimeError(f"router thread failed: {self.error!r}") from self.error
+
+    def __enter__(self) -> "RouterThread":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

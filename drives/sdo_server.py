@@ -6,7 +6,8 @@ three methods of ``access`` (the Device):
     sdo_check_download(index, sub, size | None)     before data arrives: exists, writable, length
     sdo_download(index, sub, data, exact)           store it (type, range, hooks), or raise SdoAbort
 Responses go out through ``send(data)`` on 0x580 + node id. Frames whose length is not 8 are ignored, as
-CiA 301 devices do. A transfer left waiting longer than ``timeout`` seconds (the node's clock, see
+CiA 301 devices do. Block transfers use the CRC exactly when the client asks for it (the server supports it,
+and CiA 301 uses it when both do), so the answer's sc bit echoes the request's cc bit. A transfer left waiting longer than ``timeout`` seconds (the node's clock, see
 ``tick``) is aborted with 0x05040000.
 """
 from __future__ import annotations
@@ -192,7 +193,7 @@ class SdoServer:
             self._ackseq = 0
             self._last = False
             self.state = BLK_DOWN
-            self.send(p.block_download_initiate_response(index, sub, self._blksize, True))
+            self.send(p.block_download_initiate_response(index, sub, self._blksize, self._crc))
             return
         if self.state != BLK_DOWN_END:
             raise SdoAbort(ab.UNKNOWN_COMMAND, "block download end without a transfer")
@@ -250,7 +251,7 @@ class SdoServer:
             self._crc = bool(cmd & p.BLOCK_CRC)
             self._pos = 0
             self.state = BLK_UP_START
-            self.send(p.block_upload_initiate_response(index, sub, len(value), True))
+            self.send(p.block_upload_initiate_response(index, sub, len(value), self._crc))
         elif cs == p.BLOCK_START_UPLOAD and self.state == BLK_UP_START:
             self.state = BLK_UP_ACK
             self._send_sub_block()
