@@ -1,0 +1,255 @@
+"""Kinematics workspace: FK, Jacobian, IK (analytic OPW + damped least squares), singularity measures.
+
+One per thread (it owns a pinocchio Data); cheap to make. Poses are the TCP in the robot base frame unless a
+method says flange.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from . import opw
+from .errors import IKError, SingularityError
+from .pose import Pose
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_LOCAL = pin.ReferenceFrame.LOCAL
+_LIMIT_TOL = 1e-9          # rad: an IK angle this far past a limit counts as on it
+_POLISH_TOL = 1e-10        # m and rad: the analytic solution is accepted without DLS below this residual
+_MAX_STEP = 0.5            # rad: the largest DLS step per iteration, against wild jumps near singularities
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Singularity:
+    """How far a posture is from the three singularities of a 6R arm with a spherical wrist.
+
+    wrist: |sin| of the angle between the J4 and J6 axes (|sin q5| for OPW arms): 0 = aligned.
+    elbow: |sin| of the angle at the elbow between shoulder→elbow and elbow→wrist centre: 0 = stretched or folded.
+    shoulder: distance (m) of the wrist centre from the J1 axis: 0 = overhead.
+    """
+
+    wrist: float
+    elbow: float
+    shoulder: float
+
+    WRIST = 0.1       # ≈ 5.7° of q5
+    ELBOW = 0.05      # ≈ 2.9° from stretched
+    SHOULDER = 0.1    # m
+
+    def near_wrist(self, threshold: float = WRIST) -> bool:
+        return self.wrist < threshold
+
+    def near_elbow(self, threshold: float = ELBOW) -> bool:
+        return self.elbow < threshold
+
+    def near_shoulder(self, threshold: float = SHOULDER) -> bool:
+        return self.shoulder < threshold
+
+    def near(self, wrist: float = WRIST, elbow: float = ELBOW, shoulder: float = SHOULDER) -> tuple[str, ...]:
+        """Names of the singularities within the thresholds; empty (falsy) when clear of all three."""
+        out = []
+        if self.near_wrist(wrist):
+            out.append("wrist")
+        if self.near_elbow(elbow):
+            out.append("elbow")
+        if self.near_shoulder(shoulder):
+            out.append("shoulder")
+        return tuple(out)
+
+
+def _closest_point_on_line(p_a, u_a, p_b, u_b) -> np.ndarray:
+    """Point on line b closest to line a (both through p with unit direction u); p_b if parallel."""
+    w = p_b - p_a
+    c = float(u_a @ u_b)
+    den = 1.0 - c * c
+    if den < 1e-12:
+        return p_b
+    t_b = (c * float(u_a @ w) - float(u_b @ w)) / den
+    return p_b + t_b * u_b
+
+
+class Kinematics:
+    """FK/IK/Jacobian on one robot model. Not thread-safe: make one per thread (robot.kinematics())."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self._tcp = robot.tcp_frame_id
+        self._flange = robot.flange_frame_id
+        self._tool_inv = robot.tool.inverse()
+        self._q_min, self._q_max = robot.q_min, robot.q_max
+        self._n = robot.n
+
+    # --- forward -----------------------------------------------------------------------------------------
+    def _frame(self, q, frame_id: int) -> pin.SE3:
+        q = np.asarray(q, dtype=float)
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, frame_id)
+
+    def fk(self, q) -> Pose:
+        """TCP pose in the base frame (m)."""
+        return Pose.from_se3(self._frame(q, self._tcp))
+
+    def fk_flange(self, q) -> Pose:
+        return Pose.from_se3(self._frame(q, self._flange))
+
+    def jacobian(self, q) -> np.ndarray:
+        """(6, n) TCP Jacobian, world-aligned axes at the TCP: rows [v (m/s); ω (rad/s)] per joint rate."""
+        q = np.asarray(q, dtype=float)
+        return pin.computeFrameJacobian(self.model, self.data, q, self._tcp, _LWA)
+
+    def joint_velocity(self, q, twist, min_measure: float = 1e-3) -> np.ndarray:
+        """Joint rates (rad/s) that give the TCP the twist [v; ω] (m/s, rad/s; world axes at the TCP).
+
+        Raises SingularityError where a singularity measure is below min_measure (the rates would be
+        meaningless); near, not at, a singularity the rates are exact but large: scale the path speed down."""
+        s = self.singularity(q)
+        close = s.near(min_measure, min_measure, min_measure)
+        if close:
+            raise SingularityError(f"singular: {', '.join(close)} singularity at q = {np.round(q, 4).tolist()} rad "
+                                   f"(wrist {s.wrist:.2g}, elbow {s.elbow:.2g}, shoulder {s.shoulder:.2g} m)")
+        J = self.jacobian(q)
+        try:
+            return np.linalg.solve(J, np.asarray(twist, dtype=float))
+        except np.linalg.LinAlgError:
+            raise SingularityError(f"singular: the Jacobian cannot be inverted at q = {np.round(q, 4).tolist()} rad") from None
+
+    # --- singularities -----------------------------------------------------------------------------------
+    def singularity(self, q) -> Singularity:
+        """Wrist, elbow, shoulder measures from the joint axes in the world (any 6R arm with axes 2 ∥ 3)."""
+        q = np.asarray(q, dtype=float)
+        J = pin.computeJointJacobians(self.model, self.data, q)   # WORLD frame: angular rows are the axes
+        axes = J[3:, :]
+        origins = [self.data.oMi[i].translation for i in range(1, self._n + 1)]
+        a1, a4, a6 = axes[:, 0], axes[:, 3], axes[:, 5]
+        wrist = float(np.linalg.norm(np.cross(a4, a6)))
+        centre = _closest_point_on_line(origins[3], a4, origins[4], axes[:, 4])
+        r = centre - origins[0]
+        shoulder = float(np.linalg.norm(r - (r @ a1) * a1))
+        a2 = axes[:, 1]
+        u = origins[2] - origins[1]
+        v = centre - origins[2]
+        u = u - (u @ a2) * a2
+        v = v - (v @ a2) * a2
+        nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+        elbow = float(abs(np.cross(u, v) @ a2) / (nu * nv)) if nu > 0.0 and nv > 0.0 else 0.0
+        return Singularity(wrist=wrist, elbow=elbow, shoulder=shoulder)
+
+    # --- inverse -----------------------------------------------------------------------------------------
+    def _wrap(self, q_all: np.ndarray, q_near: np.ndarray):
+        """Per joint, the 2π-equivalent of each solution inside the limits nearest q_near.
+
+        Returns (q (m, n), ok (m,) bool, inside (m, n) bool)."""
+        # the equivalent nearest q_near; if it lies past a limit, the only nearer-to-range one is a turn back
+        q = q_all + _TWO_PI * np.round((q_near - q_all) / _TWO_PI)
+        hi, lo = self._q_max + _LIMIT_TOL, self._q_min - _LIMIT_TOL
+        q = np.where(q > hi, q - _TWO_PI, np.where(q < lo, q + _TWO_PI, q))
+        inside = (q >= lo) & (q <= hi)
+        np.clip(q, self._q_min, self._q_max, out=q)   # within _LIMIT_TOL: onto the limit exactly
+        return q, inside.all(axis=1), inside
+
+    def _analytic(self, flange: Pose, q_near: np.ndarray):
+        par = self.robot.opw
+        if par is None:
+            raise IKError(f"unreachable: {self.robot.name} has no OPW geometry; use ik_dls")
+        q_all, reachable, geo = opw.inverse(par, flange, par.to_opw(q_near))
+        if not reachable.any():
+            c = geo.wrist_centre
+            d = min(x for x in geo.shoulder_distance if math.isfinite(x)) if any(
+                math.isfinite(x) for x in geo.shoulder_distance) else math.nan
+            raise IKError(f"unreachable: wrist centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m is {d:.3f} m from the "
+                          f"J2 axis; the arm reaches {geo.reach[0]:.3f}–{geo.reach[1]:.3f} m")
+        q, ok, inside = self._wrap(q_all, q_near)   # unreachable rows are NaN: never inside, never ok
+        return q_all, q, ok & reachable, inside
+
+    def _limits_message(self, q_all: np.ndarray, inside: np.ndarray) -> str:
+        # report the branch with the fewest and smallest violations, and the joint it breaks most
+        best_key, j, need = None, 0, 0.0
+        rows = [i for i in range(len(q_all)) if not np.isnan(q_all[i]).any()]
+        for row in rows:
+            excess, worst = 0.0, None
+            for jj in np.flatnonzero(~inside[row]):
+                # the 2π-equivalent nearest the range, and how far past it
+                mid = 0.5 * (self._q_min[jj] + self._q_max[jj])
+                v = q_all[row, jj] + _TWO_PI * round((mid - q_all[row, jj]) / _TWO_PI)
+                e = max(self._q_min[jj] - v, v - self._q_max[jj])
+                excess += e
+                if worst is None or e > worst[0]:
+                    worst = (e, int(jj), v)
+            key = (int((~inside[row]).sum()), excess)
+            if best_key is None or key < best_key:
+                best_key, j, need = key, worst[1], worst[2]
+        return (f"outside joint limits: J{j + 1} ({self.robot.joint_names[j]}) would need {math.degrees(need):.1f}° "
+                f"(range {math.degrees(self._q_min[j]):.1f}°..{math.degrees(self._q_max[j]):.1f}°); "
+                f"{len(rows)} of 8 branches reach the pose, none within all limits")
+
+    def ik_all(self, pose: Pose, q_near=None) -> list[np.ndarray]:
+        """Every OPW solution (one per branch) within the limits, each joint taken as the 2π-equivalent nearest
+        q_near (default: home). Empty if the pose is reachable only outside the limits; IKError if unreachable."""
+        q_near = self.robot.q_home if q_near is None else np.asarray(q_near, dtype=float)
+        _, q, ok, _ = self._analytic(pose * self._tool_inv, q_near)
+        return [q[i].copy() for i in np.flatnonzero(ok)]
+
+    def ik(self, pose: Pose, q_near) -> np.ndarray:
+        """Joint angles (rad) for a TCP pose: the OPW branch nearest q_near (Euclidean joint distance) within
+        the limits, then a damped-least-squares polish. Raises IKError("unreachable: ..." or
+        "outside joint limits: ...")."""
+        q_near = np.asarray(q_near, dtype=float)
+        if self.robot.opw is None:
+            return self.ik_dls(pose, q_near)
+        q_all, q, ok, inside = self._analytic(pose * self._tool_inv, q_near)
+        if not ok.any():
+            raise IKError(self._limits_message(q_all, inside))
+        d = np.where(ok, np.einsum("ij,ij->i", q - q_near, q - q_near), np.inf)
+        return self.polish(pose, q[int(d.argmin())])
+
+    def polish(self, pose: Pose, q, tol: float = _POLISH_TOL, max_iter: int = 5) -> np.ndarray:
+        """Refine q with DLS only where its TCP residual exceeds tol (one FK when it does not)."""
+        q = np.asarray(q, dtype=float)
+        if self._residual_ok(pose, q, tol):
+            return q
+        return self.ik_dls(pose, q, tol=tol, max_iter=max_iter)
+
+    def _residual_ok(self, pose: Pose, q, tol: float) -> bool:
+        # entries of R differ by about the rotation error (rad) for small errors: no log needed
+        M = self._frame(q, self._tcp)
+        return bool(np.max(np.abs(M.translation - pose.p)) <= tol and np.max(np.abs(M.rotation - pose.R)) <= tol)
+
+    def ik_dls(self, pose: Pose, q_seed, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+        """Damped least squares from q_seed: converged when the TCP error is below tol (m and rad, each
+        component), at most max_iter iterations. Raises IKError("did not converge: ...") or
+        IKError("outside joint limits: ...") for a solution past the limits."""
+        q = np.array(q_seed, dtype=float)
+        target = pose.to_se3()
+        model, data, fid = self.model, self.data, self._tcp
+        err = np.full(6, np.inf)
+        for _ in range(max_iter + 1):
+            pin.forwardKinematics(model, data, q)
+            M = pin.updateFramePlacement(model, data, fid)
+            err = pin.log6(M.actInv(target)).vector      # in the TCP frame
+            if np.max(np.abs(err)) <= tol:
+                break
+            J = pin.computeFrameJacobian(model, data, q, fid, _LOCAL)
+            e2 = float(err @ err)
+            lam2 = 1e-4 * e2 + 1e-12               # damping that vanishes at the solution (Levenberg-Marquardt)
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
+            step = float(np.max(np.abs(dq)))
+            if step > _MAX_STEP:
+                dq *= _MAX_STEP / step
+            q = q + dq
+        else:
+            raise IKError(f"did not converge: TCP error {np.linalg.norm(err[:3]):.3g} m / "
+                          f"{np.linalg.norm(err[3:]):.3g} rad after {max_iter} DLS iterations from "
+                          f"q = {np.round(np.asarray(q_seed), 4).tolist()} rad")
+        wrapped, _, inside = self._wrap(q[None, :], np.asarray(q_seed, dtype=float))
+        if not inside[0].all():
+            j = int(np.flatnonzero(~inside[0])[0])
+            raise IKError(f"outside joint limits: J{j + 1} ({self.robot.joint_names[j]}) converged to "
+                          f"{math.degrees(q[j]):.1f}° (range {math.degrees(self._q_min[j]):.1f}°.."
+                          f"{math.degrees(self._q_max[j]):.1f}°)")
+        return wrapped[0]
