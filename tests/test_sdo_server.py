@@ -55,6 +55,7 @@ def client(plant):
 def remote(plant):
     chan, router, dev, _ = plant
     net = canopen.Network(open_bus(f"virtual:{chan}"))
+    net.NOTIFIER_CYCLE = 0.02   # its notifier thread stops within one cycle
     net.connect()
     node = net.add_node(NODE, str(EDS))
     with RouterThread(router):
