@@ -68,18 +68,34 @@ def run(argv: list[str], *, timeout: float = DEFAULT_TIMEOUT, cpus: int = 2, mem
     qemu = host_tools.find_tools({"qemu-system-x86_64": "qemu-system-x86"})["qemu-system-x86_64"]
     job = Job(tuple(argv), os.path.abspath(cwd or os.getcwd()), guest_env(host_env))
 
-    folder = _prepare.cache_dir(host_env) / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
+    runs = _prepare.cache_dir(host_env) / "runs"
+    _prune(runs)
+    folder = runs / f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:8]}"
     folder.mkdir(parents=True)
     files = JobFiles(folder)
     files.script.write_text(job_script(job, files))
     try:
         outcome = boot(qemu_argv(qemu, boot_files, machine, files), files, timeout, stream)
-    except VmTimeout:
-        shutil.rmtree(folder, ignore_errors=True)
+    except VmTimeout as exc:
+        if exc.boot_seconds is not None:  # it booted: the console says nothing the output does not
+            shutil.rmtree(folder, ignore_errors=True)
         raise
     result = VmResult(outcome.returncode, _read(files.stdout), _read(files.stderr), outcome.boot_seconds)
     shutil.rmtree(folder, ignore_errors=True)  # kept only when the VM failed, for its console log
     return result
+
+
+def _prune(runs: Path, keep_seconds: float = 86400.0) -> None:
+    """Folders of failed runs are kept for their console log, for a day."""
+    if not runs.is_dir():
+        return
+    now = time.time()
+    for old in runs.iterdir():
+        try:
+            if now - old.stat().st_mtime > keep_seconds:
+                shutil.rmtree(old, ignore_errors=True)
+        except FileNotFoundError:
+            pass
 
 
 def _read(path: Path) -> str:

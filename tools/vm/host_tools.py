@@ -74,6 +74,6 @@ def static_busybox(path: str) -> str:
     """The busybox to put in the initramfs; a dynamically linked one cannot run there."""
     real = os.path.realpath(path)
     if not is_static_elf(real):
-        raise MissingToolError(
-            f"{path} is a dynamically linked busybox; the initramfs needs a static one: apt-get install -y busybox-static")
+        raise MissingToolError(f"{path} is a dynamically linked busybox; the initramfs needs a static one: "
+                               "apt-get install -y busybox-static")
     return real
