@@ -162,7 +162,10 @@ class Device:
     # ---- frames in ----
 
     def handle(self, cob_id: int, data: bytes) -> bool:
-        """A received frame; True if it was for this node (NMT, SDO request, RPDO)."""
+        """A received frame; True if it was for this node (NMT, SDO request, RPDO). Before power_on the
+        node is not on the bus: nothing is handled."""
+        if self.nmt_state == nmt.INITIALISING:
+            return False
         if cob_id == self._sdo_rx:
             if self.nmt_state == nmt.OPERATIONAL or self.nmt_state == nmt.PRE_OPERATIONAL:
                 self.sdo.handle(data, self.clock())
