@@ -70,6 +70,10 @@ class Device:
         self._emcy_queue: list[bytes] = []
         self._sdo_rx = 0x600 + node_id
         self._sdo_tx = 0x580 + node_id
+        self.on_heartbeat_lost: Callable[[int], None] | None = None
+        self._hb_consumer: tuple[int, float] | None = None    # (COB-ID, timeout s) from 0x1016:01
+        self._hb_seen = float("inf")                             # monitoring starts with the first heartbeat
+        self._hb_lost = False
 
     # ---- set-up ----
 
@@ -116,6 +120,7 @@ class Device:
         self.sdo.reset()
         self.values.update(new_values)
         self._compile_pdos()
+        self._configure_heartbeat_consumer()
         self._emcy_queue.clear()
         self._emcy_last = float("-inf")
         self.transmit(0x700 + self.node_id, b"\x00")      # boot-up
@@ -156,8 +161,19 @@ class Device:
         return v & 0x7FF
 
     def rx_cob_ids(self) -> set[int]:
-        """COB-IDs this node consumes besides NMT and SYNC: its SDO request and its valid RPDOs."""
-        return {self._sdo_rx, *self._rpdo_by_cob}
+        """COB-IDs this node consumes besides NMT and SYNC: its SDO request, its valid RPDOs and the
+        heartbeat it monitors (0x1016)."""
+        ids = {self._sdo_rx, *self._rpdo_by_cob}
+        if self._hb_consumer:
+            ids.add(self._hb_consumer[0])
+        return ids
+
+    def _configure_heartbeat_consumer(self) -> None:
+        v = self.values.get((0x1016, 1), 0)
+        node, ms = v >> 16 & 0x7F, v & 0xFFFF
+        self._hb_consumer = (0x700 + node, ms * 1e-3) if node and ms else None
+        self._hb_seen = float("inf")
+        self._hb_lost = False
 
     # ---- frames in ----
 
@@ -174,6 +190,10 @@ class Device:
         if p is not None:
             if self.nmt_state == nmt.OPERATIONAL:
                 self._receive_rpdo(p, data)
+            return True
+        if self._hb_consumer is not None and cob_id == self._hb_consumer[0]:
+            self._hb_seen = self.clock()
+            self._hb_lost = False
             return True
         if cob_id == 0:
             if len(data) == 2 and (data[1] == 0 or data[1] == self.node_id):
@@ -263,6 +283,20 @@ class Device:
         if self.on_nmt:
             self.on_nmt(old, state, command)
 
+    def _heartbeat_lost(self) -> None:
+        """The monitored heartbeat (0x1016) stopped: EMCY 0x8130, the application told, then the NMT
+        reaction of 0x1029:01 (0 pre-operational if operational, 1 none, 2 stopped)."""
+        self._hb_lost = True
+        producer = self._hb_consumer[0] - 0x700
+        self.emcy(em.HEARTBEAT, bytes((producer,)))
+        if self.on_heartbeat_lost is not None:
+            self.on_heartbeat_lost(producer)
+        reaction = self.values.get((0x1029, 1), 0)
+        if reaction == 0 and self.nmt_state == nmt.OPERATIONAL:
+            self._enter(nmt.PRE_OPERATIONAL, None)
+        elif reaction == 2:
+            self._enter(nmt.STOPPED, None)
+
     def _schedule_heartbeat(self, now: float) -> None:
         period = self.values.get((0x1017, 0), 0) * 1e-3
         self._hb_next = now + period if period > 0 else float("inf")
@@ -278,6 +312,8 @@ class Device:
             if self._hb_next <= now:
                 self._hb_next = now + period
             self.transmit(0x700 + self.node_id, bytes((nmt.STATE_BYTE[self.nmt_state],)))
+        if self._hb_consumer is not None and not self._hb_lost and now - self._hb_seen > self._hb_consumer[1]:
+            self._heartbeat_lost()
         if self._emcy_queue:
             self._flush_emcy(now)
         if self.sdo.state:
@@ -471,6 +507,10 @@ class Device:
         elif index == 0x1003:
             if value != 0:
                 raise SdoAbort(ab.INVALID_VALUE, "0x1003:00 accepts only 0 (clear the history)")
+        elif index == 0x1016:
+            node = value >> 16 & 0xFF
+            if value >> 24 or node > 127 or node == self.node_id:
+                raise SdoAbort(ab.INVALID_VALUE, f"0x1016:01: producer node {node} is not another node 1..127")
         elif index == 0x1005:
             if value & 0x60000000:
                 raise SdoAbort(ab.INVALID_VALUE, "this device consumes SYNC only, 11-bit COB-IDs")
@@ -492,6 +532,10 @@ class Device:
                     self.values[(0x1003, s)] = 0
         elif index == 0x1017:
             self._schedule_heartbeat(self.clock())
+        elif index == 0x1016:
+            self._configure_heartbeat_consumer()
+            if self.on_routes_changed:
+                self.on_routes_changed(self)
         elif index == 0x1005:
             if self.on_routes_changed:
                 self.on_routes_changed(self)

@@ -29,10 +29,10 @@ class Router:
         self._rebuild()
 
     def _rebuild(self, _device=None) -> None:
-        routes: dict[int, object] = {}
+        routes: dict[int, tuple] = {}
         for d in self.devices:
             for cob in d.rx_cob_ids():
-                routes.setdefault(cob, d)
+                routes[cob] = routes.get(cob, ()) + (d,)     # an RPDO may have several consumers
         self._routes = routes
         self._sync_ids = frozenset(d.sync_cob_id for d in self.devices)
 
@@ -40,9 +40,12 @@ class Router:
         if msg.is_remote_frame or msg.is_error_frame or msg.is_extended_id:
             return False
         cob = msg.arbitration_id
-        dev = self._routes.get(cob)
-        if dev is not None:
-            return dev.handle(cob, msg.data)
+        devs = self._routes.get(cob)
+        if devs is not None:
+            if len(devs) == 1:
+                return devs[0].handle(cob, msg.data)
+            data = msg.data
+            return any([d.handle(cob, data) for d in devs])
         if cob in self._sync_ids:
             data = msg.data
             counter = data[0] if len(data) else None

@@ -146,3 +146,30 @@ def test_bad_factory_setting_is_refused():
         Device(EDS, 1, lambda c, d: None, factory={(0x6091, 9): 1})
     with pytest.raises(DeviceError, match="node id"):
         Device(EDS, 128, lambda c, d: None)
+
+
+def test_heartbeat_consumer_loss_gives_emcy_and_pre_operational(rig):
+    lost = []
+    rig.dev.on_heartbeat_lost = lost.append
+    rig.dev.power_on()
+    # monitor node 0x7F (the master) with 50 ms: 0x1016:01 = 0x007F0032
+    assert rig.send(0x605, [0x23, 0x16, 0x10, 1, 0x32, 0x00, 0x7F, 0x00])[-1][1][0] == 0x60
+    assert rig.send(0x605, [0x23, 0x16, 0x10, 1, 0x32, 0x00, NODE, 0x00])[-1][1][4:] == bytes(
+        [0x30, 0, 0x09, 0x06])                                     # its own node id: invalid value
+    rig.send(0x000, [0x01, NODE])
+    rig.clock.t += 1.0
+    rig.dev.tick(rig.clock.t)
+    assert rig.frames() == [] and rig.dev.nmt_state == "OPERATIONAL"    # no heartbeat seen yet: not monitored
+    rig.send(0x77F, [0x05])
+    rig.clock.t += 0.04
+    rig.dev.tick(rig.clock.t)
+    rig.send(0x77F, [0x05])
+    rig.clock.t += 0.049
+    rig.dev.tick(rig.clock.t)
+    assert rig.frames() == [] and rig.dev.nmt_state == "OPERATIONAL"
+    rig.clock.t += 0.002
+    rig.dev.tick(rig.clock.t)
+    assert rig.frames() == [(0x085, bytes([0x30, 0x81, 0x11, 0x7F, 0, 0, 0, 0]))]   # EMCY 0x8130
+    assert lost == [0x7F] and rig.dev.nmt_state == "PRE-OPERATIONAL"              # 0x1029:01 = 0
+    rig.dev.tick(rig.clock.t + 1)
+    assert rig.frames() == []                                                      # reported once

@@ -249,3 +249,19 @@ def test_sync_start_value(rig):
     rig.start()
     sent = [bool(rig.sync(counter)) for counter in (3, 4, 5, 6, 7, 8)]
     assert sent == [False, False, False, True, False, True]   # counting starts at the SYNC with counter 5
+
+
+def test_router_feeds_one_rpdo_to_several_consumers(rig):
+    other = Device(EDS, NODE + 1, rig.router.send, clock=rig.clock)
+    rig.router.add(other)
+    other.power_on()
+    seen = []
+    other.on_rpdo = seen.append
+    rig.frames()
+    # both nodes consume COB-ID 0x203 (node 4 set up by its application, then reloaded)
+    other.values[(0x1400, 1)] = 0x203
+    other.reload_pdos()
+    rig.start()
+    rig.send(0x000, [0x01, NODE + 1])
+    rig.send(0x203, struct.pack("<Hi", 0x0F, 4242))
+    assert rig.dev.values[(0x607A, 0)] == 4242 and other.values[(0x607A, 0)] == 4242 and seen == [1]
