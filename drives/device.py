@@ -144,6 +144,8 @@ class Device:
         self._sync_tpdos = [p for p in self.tpdos if p.valid and p.synchronous]
         self._event_tpdos = [p for p in self.tpdos if p.valid and p.event_driven]
         self._rpdo_by_cob = {p.cob_id: p for p in self.rpdos if p.valid}
+        for p in self.rpdos:          # a new configuration drops synchronous data not yet applied
+            p.latched = None
         self._latched = []
 
     def reload_pdos(self) -> None:
@@ -323,7 +325,7 @@ class Device:
                 if not p.pending:
                     if now >= p.deadline:
                         p.pending = True
-                    elif p.layout.pack(self.values) != p.last_data:    # change of state
+                    elif self._pack(p) != p.last_data:                  # change of state
                         p.pending = True
                 if p.pending:
                     self._try_event_tpdo(p, now)

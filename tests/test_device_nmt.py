@@ -173,3 +173,10 @@ def test_heartbeat_consumer_loss_gives_emcy_and_pre_operational(rig):
     assert lost == [0x7F] and rig.dev.nmt_state == "PRE-OPERATIONAL"              # 0x1029:01 = 0
     rig.dev.tick(rig.clock.t + 1)
     assert rig.frames() == []                                                      # reported once
+
+
+def test_router_stamps_frames_with_the_plant_time(rig):
+    stamped = Device(EDS, 9, lambda cob, data: rig.router.send(cob, data, timestamp=12.5))
+    stamped.power_on()
+    m = rig.tester.recv(0.1)
+    assert (m.arbitration_id, bytes(m.data), m.timestamp) == (0x709, b"\x00", 12.5)
