@@ -89,8 +89,8 @@ class SdoServer:
                 elif ccs == p.CCS_BLOCK_UPLOAD:
                     self._block_upload(data)
                 else:
-                    if state == IDLE and ccs != 7:
-                        self._index, self._sub = p.multiplexer(data)
+                    if state == IDLE:      # no transfer: the frame's bytes 1..3 are no multiplexer
+                        self._index = self._sub = 0
                     raise SdoAbort(ab.UNKNOWN_COMMAND, f"ccs {ccs} in state {STATE_NAMES[state]}")
         except SdoAbort as exc:
             self._abort(exc.code)
