@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             returncode = result.returncode
             where = f"in the VM (boot {result.boot_seconds:.1f} s)"
     except VmTimeout as exc:
-        print(f"socketcan_tests: {exc}", file=sys.stderr)
+        print(f"socketcan_tests: the {options.timeout:g} s for the whole run ran out: {exc}", file=sys.stderr)
         return vcan_vm.TIMEOUT_EXIT
     except VmError as exc:
         print(f"socketcan_tests: {exc}", file=sys.stderr)

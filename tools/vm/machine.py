@@ -110,9 +110,9 @@ def boot(argv: list[str], files: JobFiles, timeout: float, stream: bool) -> Boot
 
 def _timeout(files: JobFiles, timeout: float, start: float, booted_at: float | None) -> VmTimeout:
     if booted_at is None:
-        message = f"timed out after {timeout:g} s before the VM had booted; qemu killed; console: {files.console}"
+        message = f"timed out after {timeout:.1f} s before the VM had booted; qemu killed; console: {files.console}"
     else:
-        message = (f"timed out after {timeout:g} s (boot {booted_at - start:.1f} s, then the command); "
+        message = (f"timed out after {timeout:.1f} s (boot {booted_at - start:.1f} s, then the command); "
                    f"qemu killed")
     return VmTimeout(message, _text(files.stdout), _text(files.stderr),
                      None if booted_at is None else booted_at - start)
