@@ -82,8 +82,15 @@ class Kinematics:
         self._tcp = robot.tcp_frame_id
         self._flange = robot.flange_frame_id
         self._tool_inv = robot.tool.inverse()
+        # flange = tcp · tool⁻¹ in raw arrays: R_f = R·R_toolᵀ, p_f = p − R_f·p_tool
+        self._tool_Rt = np.array(robot.tool.R.T)
+        self._tool_p = np.array(robot.tool.p)
         self._q_min, self._q_max = robot.q_min, robot.q_max
         self._n = robot.n
+        self._eye = np.eye(6)
+        self._qmin_l, self._qmax_l = robot.q_min.tolist(), robot.q_max.tolist()
+        self._lo = [v - _LIMIT_TOL for v in self._qmin_l]
+        self._hi = [v + _LIMIT_TOL for v in self._qmax_l]
 
     # --- forward -----------------------------------------------------------------------------------------
     def _frame(self, q, frame_id: int) -> pin.SE3:
@@ -121,7 +128,18 @@ class Kinematics:
 
     # --- singularities -----------------------------------------------------------------------------------
     def singularity(self, q) -> Singularity:
-        """Wrist, elbow, shoulder measures from the joint axes in the world (any 6R arm with axes 2 ∥ 3)."""
+        """Wrist, elbow, shoulder measures: closed form for OPW arms, from the joint axes otherwise."""
+        par = self.robot.opw
+        if par is None:
+            return self.singularity_from_axes(q)
+        t = par.to_opw(q).tolist()
+        k, psi3 = par.kappa, par.psi3
+        x1 = par.c2 * math.sin(t[1]) + k * math.sin(t[1] + t[2] + psi3) + par.a1
+        return Singularity(wrist=abs(math.sin(t[4])), elbow=abs(math.sin(t[2] + psi3)),
+                           shoulder=math.hypot(x1, par.b))
+
+    def singularity_from_axes(self, q) -> Singularity:
+        """The same measures from the joint axes in the world (any 6R arm with axes 2 ∥ 3 and 4, 5 meeting)."""
         q = np.asarray(q, dtype=float)
         J = pin.computeJointJacobians(self.model, self.data, q)   # WORLD frame: angular rows are the axes
         axes = J[3:, :]
@@ -153,11 +171,12 @@ class Kinematics:
         np.clip(q, self._q_min, self._q_max, out=q)   # within _LIMIT_TOL: onto the limit exactly
         return q, inside.all(axis=1), inside
 
-    def _analytic(self, flange: Pose, q_near: np.ndarray):
+    def _analytic(self, pose: Pose, q_near: np.ndarray):
         par = self.robot.opw
         if par is None:
             raise IKError(f"unreachable: {self.robot.name} has no OPW geometry; use ik_dls")
-        q_all, reachable, geo = opw.inverse(par, flange, par.to_opw(q_near))
+        R = pose.R @ self._tool_Rt
+        q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
         if not reachable.any():
             c = geo.wrist_centre
             d = min(x for x in geo.shoulder_distance if math.isfinite(x)) if any(
@@ -192,21 +211,52 @@ class Kinematics:
         """Every OPW solution (one per branch) within the limits, each joint taken as the 2π-equivalent nearest
         q_near (default: home). Empty if the pose is reachable only outside the limits; IKError if unreachable."""
         q_near = self.robot.q_home if q_near is None else np.asarray(q_near, dtype=float)
-        _, q, ok, _ = self._analytic(pose * self._tool_inv, q_near)
+        _, q, ok, _ = self._analytic(pose, q_near)
         return [q[i].copy() for i in np.flatnonzero(ok)]
 
-    def ik(self, pose: Pose, q_near) -> np.ndarray:
+    def ik(self, pose: Pose, q_near, polish: bool = True) -> np.ndarray:
         """Joint angles (rad) for a TCP pose: the OPW branch nearest q_near (Euclidean joint distance) within
-        the limits, then a damped-least-squares polish. Raises IKError("unreachable: ..." or
-        "outside joint limits: ...")."""
+        the limits, then a damped-least-squares polish (skipped when the analytic residual is below 1e-10, or
+        when polish is False). Raises IKError("unreachable: ..." or "outside joint limits: ...")."""
         q_near = np.asarray(q_near, dtype=float)
-        if self.robot.opw is None:
+        par = self.robot.opw
+        if par is None:
             return self.ik_dls(pose, q_near)
-        q_all, q, ok, inside = self._analytic(pose * self._tool_inv, q_near)
-        if not ok.any():
+        R = pose.R @ self._tool_Rt
+        q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
+        best = self._nearest(q_all, reachable, q_near)
+        if best is None:
+            self._analytic(pose, q_near)                 # raises "unreachable: ..." with the geometry
+            _, _, inside = self._wrap(q_all, q_near)
             raise IKError(self._limits_message(q_all, inside))
-        d = np.where(ok, np.einsum("ij,ij->i", q - q_near, q - q_near), np.inf)
-        return self.polish(pose, q[int(d.argmin())])
+        return self.polish(pose, best) if polish else best
+
+    def _nearest(self, q_all: np.ndarray, reachable: np.ndarray, q_near: np.ndarray):
+        """The branch nearest q_near with every joint (2π-wrapped) inside its limits, or None. Plain floats:
+        for one pose of 8×6 angles this beats a dozen small numpy calls."""
+        lo, hi, qmin, qmax = self._lo, self._hi, self._qmin_l, self._qmax_l
+        qn = q_near.tolist()
+        best, best_d = None, math.inf
+        for i, row in enumerate(q_all.tolist()):
+            if not reachable[i]:
+                continue
+            d, out = 0.0, []
+            for j in range(self._n):
+                v = row[j]
+                v += _TWO_PI * round((qn[j] - v) / _TWO_PI)
+                if v > hi[j]:
+                    v -= _TWO_PI
+                elif v < lo[j]:
+                    v += _TWO_PI
+                if v > hi[j] or v < lo[j]:
+                    break
+                v = min(max(v, qmin[j]), qmax[j])
+                out.append(v)
+                d += (v - qn[j]) ** 2
+            else:
+                if d < best_d:
+                    best, best_d = out, d
+        return None if best is None else np.array(best)
 
     def polish(self, pose: Pose, q, tol: float = _POLISH_TOL, max_iter: int = 5) -> np.ndarray:
         """Refine q with DLS only where its TCP residual exceeds tol (one FK when it does not)."""
@@ -218,7 +268,7 @@ class Kinematics:
     def _residual_ok(self, pose: Pose, q, tol: float) -> bool:
         # entries of R differ by about the rotation error (rad) for small errors: no log needed
         M = self._frame(q, self._tcp)
-        return bool(np.max(np.abs(M.translation - pose.p)) <= tol and np.max(np.abs(M.rotation - pose.R)) <= tol)
+        return bool(abs(M.translation - pose.p).max() <= tol and abs(M.rotation - pose.R).max() <= tol)
 
     def ik_dls(self, pose: Pose, q_seed, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
         """Damped least squares from q_seed: converged when the TCP error is below tol (m and rad, each
@@ -232,20 +282,23 @@ class Kinematics:
             pin.forwardKinematics(model, data, q)
             M = pin.updateFramePlacement(model, data, fid)
             err = pin.log6(M.actInv(target)).vector      # in the TCP frame
-            if np.max(np.abs(err)) <= tol:
+            if abs(err).max() <= tol:
                 break
             J = pin.computeFrameJacobian(model, data, q, fid, _LOCAL)
-            e2 = float(err @ err)
-            lam2 = 1e-4 * e2 + 1e-12               # damping that vanishes at the solution (Levenberg-Marquardt)
-            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), err)
-            step = float(np.max(np.abs(dq)))
+            # damping that vanishes at the solution (Levenberg–Marquardt on the error), with a floor that keeps
+            # the step finite where J is singular
+            lam2 = 1e-4 * float(err @ err) + 1e-12
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * self._eye, err)
+            step = abs(dq).max()
             if step > _MAX_STEP:
                 dq *= _MAX_STEP / step
-            q = q + dq
+            q += dq
         else:
             raise IKError(f"did not converge: TCP error {np.linalg.norm(err[:3]):.3g} m / "
                           f"{np.linalg.norm(err[3:]):.3g} rad after {max_iter} DLS iterations from "
                           f"q = {np.round(np.asarray(q_seed), 4).tolist()} rad")
+        if np.all(q >= self._q_min) and np.all(q <= self._q_max):
+            return q
         wrapped, _, inside = self._wrap(q[None, :], np.asarray(q_seed, dtype=float))
         if not inside[0].all():
             j = int(np.flatnonzero(~inside[0])[0])

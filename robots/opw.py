@@ -96,26 +96,35 @@ class ArmGeometry:
 
 
 def inverse(par: OpwParameters, flange: Pose, theta_hint=None) -> tuple[np.ndarray, np.ndarray, ArmGeometry]:
-    """All eight OPW solutions for a flange pose.
+    """All eight OPW solutions for a flange pose: see inverse_rp."""
+    return inverse_rp(par, flange.R, flange.p, theta_hint)
+
+
+def inverse_rp(par: OpwParameters, R: np.ndarray, p: np.ndarray, theta_hint=None):
+    """All eight OPW solutions for a flange at position p (3,) with rotation R (3, 3).
 
     Returns (q, reachable, geometry): q (8, 6) robot joint angles (NaN rows where the arm cannot reach), not yet
     wrapped into joint limits; reachable (8,) bool. Rows 0–3: shoulder front elbow up/down, shoulder back elbow
     up/down; rows 4–7 the same with the wrist flipped. Where an angle is free (wrist or shoulder singularity)
     it takes its value from theta_hint (OPW angles of the current joints), so the robot does not spin there.
+    Plain floats throughout: for one pose, numpy's per-call overhead costs more than the arithmetic.
     """
-    R, p = flange.R, flange.p
-    a1, a2, b, c1, c2, c3 = par.a1, par.a2, par.b, par.c1, par.c2, par.c3
-    cx, cy, cz = p - par.c4 * R[:, 2]
-    centre = np.array([cx, cy, cz])
-    hint = np.zeros(6) if theta_hint is None else np.asarray(theta_hint, dtype=float)
+    a1, a2, b, c1, c2, c3, c4 = par.a1, par.a2, par.b, par.c1, par.c2, par.c3, par.c4
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    px, py, pz = p.tolist()
+    cx, cy, cz = px - c4 * r02, py - c4 * r12, pz - c4 * r22
+    hint = (0.0,) * 6 if theta_hint is None else [float(v) for v in theta_hint]
 
     rxy2 = cx * cx + cy * cy - b * b
     k2 = a2 * a2 + c3 * c3
     k = math.sqrt(k2)
     reach = (abs(c2 - k), c2 + k)
-    q_out = np.full((8, 6), np.nan)
+    nan_row = [math.nan] * 6
+    rows = [nan_row] * 8
+    reachable = [False] * 8
     if rxy2 < 0.0:  # inside the cylinder of radius |b| around J1: no arm plane passes through the wrist centre
-        return q_out, np.zeros(8, bool), ArmGeometry(centre, (math.nan, math.nan), reach)
+        return (np.full((8, 6), np.nan), np.zeros(8, bool),
+                ArmGeometry(np.array([cx, cy, cz]), (math.nan, math.nan), reach))
 
     nx1 = math.sqrt(rxy2) - a1
     phi = math.atan2(cy, cx) if math.hypot(cx, cy) > _SINGULAR_TOL else hint[0] + math.atan2(b, nx1 + a1)
@@ -127,8 +136,6 @@ def inverse(par: OpwParameters, flange: Pose, theta_hint=None) -> tuple[np.ndarr
     s1, s2 = math.sqrt(s1_2), math.sqrt(s2_2)
     psi3 = math.atan2(a2, c3)
 
-    theta = np.full((8, 6), np.nan)
-    reachable = np.zeros(8, bool)
     for pair, (s_2, s, t1, sign_atan, x_in) in enumerate(
         ((s1_2, s1, t1_front, 1.0, nx1), (s2_2, s2, t1_back, -1.0, nx1 + 2.0 * a1))
     ):
@@ -139,50 +146,38 @@ def inverse(par: OpwParameters, flange: Pose, theta_hint=None) -> tuple[np.ndarr
         acos2 = math.acos(max(-1.0, min(1.0, arg2)))
         acos3 = math.acos(max(-1.0, min(1.0, arg3)))
         base2 = sign_atan * math.atan2(x_in, dz)
-        for elbow, sgn in enumerate((-1.0, 1.0)):
-            row = 2 * pair + elbow
-            theta[row, 0] = t1
-            theta[row, 1] = sgn * acos2 + base2
-            theta[row, 2] = -sgn * acos3 - psi3
-            reachable[row] = True
-
-    geometry = ArmGeometry(centre, (s1, s2), reach)
-    if not reachable.any():
-        return q_out, np.zeros(8, bool), geometry
-
-    # wrist: R_ce = R_0c^T·R with R_0c = Rz(θ1)·Ry(θ2+θ3), then R_ce = Rz(θ4)·Ry(θ5)·Rz(θ6) (ZYZ Euler).
-    # Plain floats: eight 3x3 products in numpy cost more in call overhead than in arithmetic.
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    rows = theta.tolist()
-    for i in range(4):
-        if not reachable[i]:
-            continue
-        t1, t2, t3 = rows[i][:3]
         c1v, s1v = math.cos(t1), math.sin(t1)
-        c23, s23 = math.cos(t2 + t3), math.sin(t2 + t3)
-        # rows of R_0c^T: x_c = (c1 c23, s1 c23, −s23), y_c = (−s1, c1, 0), z_c = (c1 s23, s1 s23, c23)
-        xc0, xc1, xc2 = c1v * c23, s1v * c23, -s23
-        zc0, zc1, zc2 = c1v * s23, s1v * s23, c23
-        e00 = xc0 * r00 + xc1 * r10 + xc2 * r20
-        e02 = xc0 * r02 + xc1 * r12 + xc2 * r22
-        e10 = -s1v * r00 + c1v * r10
-        e12 = -s1v * r02 + c1v * r12
-        e20 = zc0 * r00 + zc1 * r10 + zc2 * r20
-        e21 = zc0 * r01 + zc1 * r11 + zc2 * r21
-        e22 = zc0 * r02 + zc1 * r12 + zc2 * r22
-        s5 = math.hypot(e02, e12)
-        if s5 >= _SINGULAR_TOL:
-            t4, t5, t6 = math.atan2(e12, e02), math.atan2(s5, e22), math.atan2(e21, -e20)
-            flip = (t4 + math.pi, -t5, t6 - math.pi)
-        elif e22 > 0.0:   # θ5 = 0: only θ4 + θ6 is fixed; keep θ4 where it is
-            t4, t5 = hint[3], 0.0
-            t6 = math.atan2(e10, e00) - t4
-            flip = (t4, 0.0, t6)
-        else:             # θ5 = π: only θ4 − θ6 is fixed
-            t4, t5 = hint[3], math.pi
-            t6 = t4 - math.atan2(-e10, -e00)
-            flip = (t4, -math.pi, t6)
-        rows[i][3:] = [t4, t5, t6]
-        rows[i + 4] = rows[i][:3] + list(flip)
-        reachable[i + 4] = True
-    return par.from_opw(np.array(rows)), reachable, geometry
+        for elbow, sgn in ((0, -1.0), (1, 1.0)):
+            i = 2 * pair + elbow
+            t2 = sgn * acos2 + base2
+            t3 = -sgn * acos3 - psi3
+            # wrist: R_ce = R_0c^T·R with R_0c = Rz(θ1)·Ry(θ2+θ3), then R_ce = Rz(θ4)·Ry(θ5)·Rz(θ6) (ZYZ)
+            c23, s23 = math.cos(t2 + t3), math.sin(t2 + t3)
+            # rows of R_0c^T: x_c = (c1 c23, s1 c23, −s23), y_c = (−s1, c1, 0), z_c = (c1 s23, s1 s23, c23)
+            xc0, xc1, xc2 = c1v * c23, s1v * c23, -s23
+            zc0, zc1, zc2 = c1v * s23, s1v * s23, c23
+            e00 = xc0 * r00 + xc1 * r10 + xc2 * r20
+            e02 = xc0 * r02 + xc1 * r12 + xc2 * r22
+            e10 = -s1v * r00 + c1v * r10
+            e12 = -s1v * r02 + c1v * r12
+            e20 = zc0 * r00 + zc1 * r10 + zc2 * r20
+            e21 = zc0 * r01 + zc1 * r11 + zc2 * r21
+            e22 = zc0 * r02 + zc1 * r12 + zc2 * r22
+            s5 = math.hypot(e02, e12)
+            if s5 >= _SINGULAR_TOL:
+                t4, t5, t6 = math.atan2(e12, e02), math.atan2(s5, e22), math.atan2(e21, -e20)
+                flip = (t4 + math.pi, -t5, t6 - math.pi)
+            elif e22 > 0.0:   # θ5 = 0: only θ4 + θ6 is fixed; keep θ4 where it is
+                t4, t5 = hint[3], 0.0
+                t6 = math.atan2(e10, e00) - t4
+                flip = (t4, 0.0, t6)
+            else:             # θ5 = π: only θ4 − θ6 is fixed
+                t4, t5 = hint[3], math.pi
+                t6 = t4 - math.atan2(-e10, -e00)
+                flip = (t4, -math.pi, t6)
+            rows[i] = [t1, t2, t3, t4, t5, t6]
+            rows[i + 4] = [t1, t2, t3, *flip]
+            reachable[i] = reachable[i + 4] = True
+
+    geometry = ArmGeometry(np.array([cx, cy, cz]), (s1, s2), reach)
+    return par.from_opw(np.array(rows)), np.array(reachable), geometry

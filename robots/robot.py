@@ -22,7 +22,8 @@ class Robot:
     Arrays are read-only, in rad, rad/s, rad/s², rad/s³ (joint order = joint_names = drive order).
     """
 
-    def __init__(self, desc: RobotDescription, tool: Pose | None = None, payload: Payload | None = None):
+    def __init__(self, desc: RobotDescription, tool: Pose | None = None, payload: Payload | None = None,
+                 tool_name: str | None = None):
         self._desc = desc
         self.name: str = desc.name
         self.description: str = desc.description
@@ -33,15 +34,13 @@ class Robot:
         self.tau_max = desc.tau_max          # N·m, peak link torque (URDF effort)
         self.q_home = desc.q_home
         self.tool: Pose = desc.tool if tool is None else tool
+        self.tool_name: str = tool_name or (desc.tool_name if tool is None else "tool")
         self.payload: Payload = desc.payload if payload is None else payload
         self.drives: tuple[DriveTrain, ...] = desc.drives
         self.opw: OpwParameters | None = desc.opw
         self.model: pin.Model = self._build_model()
         self.flange_frame_id: int = self.model.getFrameId(desc.flange_frame)
         self.tcp_frame_id: int = self.model.getFrameId(TCP_FRAME)
-        # wrapping: joints whose range exceeds a full turn have more than one angle for the same pose
-        self.wraps = np.asarray(self.q_max - self.q_min > 2.0 * np.pi)
-        self.wraps.flags.writeable = False
 
     def _build_model(self) -> pin.Model:
         model = pin.Model(self._desc.model)   # a copy: the description's bare model stays as read
@@ -55,18 +54,19 @@ class Robot:
         return model
 
     # --- derived models ----------------------------------------------------------------------------------
-    def with_tool(self, pose: Pose) -> "Robot":
-        """The same robot with another tool (flange → TCP); the payload stays."""
+    def with_tool(self, pose: Pose, name: str = "tool") -> "Robot":
+        """The same robot with another tool (flange → TCP); the payload stays (give the tool's mass with
+        with_payload)."""
         if not isinstance(pose, Pose):
             raise RobotError(f"with_tool needs a robots.Pose (flange → TCP), got {type(pose).__name__}")
-        return Robot(self._desc, tool=pose, payload=self.payload)
+        return Robot(self._desc, tool=pose, payload=self.payload, tool_name=name)
 
     def with_payload(self, mass: float, com, inertia) -> "Robot":
         """The same robot carrying another payload instead of the current one.
 
         mass in kg, com (3,) in m in the flange frame, inertia (3, 3) or (ixx iyy izz ixy ixz iyz) in kg·m² about
         the COM in flange axes."""
-        return Robot(self._desc, tool=self.tool, payload=Payload.checked(mass, com, inertia))
+        return Robot(self._desc, tool=self.tool, payload=Payload.checked(mass, com, inertia), tool_name=self.tool_name)
 
     # --- workspaces --------------------------------------------------------------------------------------
     def kinematics(self):
@@ -81,10 +81,6 @@ class Robot:
     @property
     def source(self):
         return self._desc.source
-
-    @property
-    def tool_name(self) -> str:
-        return self._desc.tool_name
 
     def within_limits(self, q, tol: float = 1e-9) -> bool:
         q = np.asarray(q, dtype=float)

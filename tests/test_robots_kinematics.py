@@ -137,10 +137,13 @@ def test_pose_reachable_only_outside_limits_raises(robot, kin):
 
 
 def test_singularity_measures_match_opw_angles(robot, kin):
+    # the general measures (from the joint axes pinocchio places) against the OPW angles
     par = robot.opw
     for q in random_q(robot, 50, seed=5):
         t = par.to_opw(q)
-        s = kin.singularity(q)
+        s = kin.singularity_from_axes(q)
+        fast = kin.singularity(q)
+        assert (fast.wrist, fast.elbow, fast.shoulder) == pytest.approx((s.wrist, s.elbow, s.shoulder), abs=1e-12)
         assert s.wrist == pytest.approx(abs(math.sin(t[4])), abs=1e-12)
         assert s.elbow == pytest.approx(abs(math.sin(t[2] + math.atan2(par.a2, par.c3))), abs=1e-12)
         c = opw.wrist_centre(par, q)
@@ -165,6 +168,28 @@ def test_wrist_singularity_at_q5_zero(robot, kin):
     assert kin.fk(sol).isclose(pose, 1e-9, 1e-9)
     with pytest.raises(robots.SingularityError, match="^singular: wrist"):
         kin.joint_velocity(q, np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_shoulder_singularity_keeps_q1(robot, kin):
+    # wrist centre on the J1 axis: q1 is free, IK keeps the robot's q1 and still reaches the pose
+    par = robot.opw
+
+    def x_centre(q3):
+        return opw.wrist_centre(par, [0.0, -0.5, q3, 0.0, -0.5, 0.0])[0]
+
+    a, b = 0.0, 1.5
+    assert x_centre(a) * x_centre(b) < 0.0
+    for _ in range(80):   # bisection for the U angle that puts the centre on the axis
+        m = 0.5 * (a + b)
+        a, b = (a, m) if x_centre(a) * x_centre(m) <= 0.0 else (m, b)
+    q = np.array([0.3, -0.5, a, 0.4, -0.5, 0.2])
+    assert kin.singularity(q).shoulder < 1e-12 and kin.singularity(q).near() == ("shoulder",)
+    pose = kin.fk(q)
+    seed = q.copy()
+    seed[0] = 0.7
+    sol = kin.ik(pose, seed)
+    assert sol[0] == pytest.approx(0.7, abs=1e-12)
+    assert kin.fk(sol).isclose(pose, 1e-9, 1e-9)
 
 
 def test_jacobian_matches_finite_differences(robot, kin):

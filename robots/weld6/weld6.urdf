@@ -101,14 +101,14 @@
     <child link="link_4_r"/>
     <origin xyz="0 0 0.200" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-2.61799387799149" upper="2.61799387799149" effort="178" velocity="7.15584993"/>
+    <limit lower="-2.61799387799149" upper="2.61799387799149" effort="178.4" velocity="7.15584993"/>
   </joint>
   <joint name="joint_5_b" type="revolute">
     <parent link="link_4_r"/>
     <child link="link_5_b"/>
     <origin xyz="1.082 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-2.35619449019234" upper="1.57079632679490" effort="178" velocity="7.15584993"/>
+    <limit lower="-2.35619449019234" upper="1.57079632679490" effort="178.4" velocity="7.15584993"/>
   </joint>
   <joint name="joint_6_t" type="revolute">
     <parent link="link_5_b"/>
