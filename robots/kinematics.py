@@ -72,6 +72,15 @@ def _closest_point_on_line(p_a, u_a, p_b, u_b) -> np.ndarray:
     return p_b + t_b * u_b
 
 
+def _unreachable_message(geo: opw.ArmGeometry) -> str:
+    c = geo.wrist_centre
+    finite = [x for x in geo.shoulder_distance if math.isfinite(x)]
+    if not finite:
+        return f"unreachable: wrist centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m lies inside the lateral offset b"
+    return (f"unreachable: wrist centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m is {min(finite):.3f} m from the "
+            f"J2 axis; the arm reaches {geo.reach[0]:.3f}–{geo.reach[1]:.3f} m")
+
+
 class Kinematics:
     """FK/IK/Jacobian on one robot model. Not thread-safe: make one per thread (robot.kinematics())."""
 
@@ -178,11 +187,7 @@ class Kinematics:
         R = pose.R @ self._tool_Rt
         q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
         if not reachable.any():
-            c = geo.wrist_centre
-            d = min(x for x in geo.shoulder_distance if math.isfinite(x)) if any(
-                math.isfinite(x) for x in geo.shoulder_distance) else math.nan
-            raise IKError(f"unreachable: wrist centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m is {d:.3f} m from the "
-                          f"J2 axis; the arm reaches {geo.reach[0]:.3f}–{geo.reach[1]:.3f} m")
+            raise IKError(_unreachable_message(geo))
         q, ok, inside = self._wrap(q_all, q_near)   # unreachable rows are NaN: never inside, never ok
         return q_all, q, ok & reachable, inside
 
@@ -226,7 +231,8 @@ class Kinematics:
         q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
         best = self._nearest(q_all, reachable, q_near)
         if best is None:
-            self._analytic(pose, q_near)                 # raises "unreachable: ..." with the geometry
+            if not reachable.any():
+                raise IKError(_unreachable_message(geo))
             _, _, inside = self._wrap(q_all, q_near)
             raise IKError(self._limits_message(q_all, inside))
         return self.polish(pose, best) if polish else best

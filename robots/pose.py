@@ -64,6 +64,10 @@ class Pose:
     def __setattr__(self, name, value):
         raise AttributeError("Pose is immutable")
 
+    def __reduce__(self):
+        # pickle/copy through the constructor: the default slot restore would hit __setattr__
+        return (Pose, (np.array(self.p), np.array(self.R)))
+
     # --- construction ------------------------------------------------------------------------------------
     @classmethod
     def identity(cls) -> "Pose":

@@ -238,5 +238,10 @@ def test_pose_algebra():
     _, full = a.distance(b)
     assert a.distance(mid)[1] == pytest.approx(full / 2, abs=1e-12)
     assert np.allclose(mid.p, (a.p + b.p) / 2)
+    import copy
+    import pickle
+    assert pickle.loads(pickle.dumps(a)).isclose(a, 0.0, 0.0) and copy.deepcopy(b).isclose(b, 0.0, 0.0)
+    with pytest.raises(AttributeError):
+        a.p = np.zeros(3)
     with pytest.raises(robots.RobotError, match="not a rotation matrix"):
         robots.Pose([0, 0, 0], np.diag([1.0, 1.0, -1.0]))

@@ -8,9 +8,10 @@
   Yaskawa/ROS-Industrial convention (S +z, L +y, U -y, R -x, B -y, T -x); weld6.yaml maps them to OPW angles.
   All joint frames are aligned with the base frame at zero, so each origin below is a plain offset.
 
-  Limits: position ranges and maximum speeds are the published MA2010 figures, as carried by ROS-Industrial's
-  motoman_ma2010_support description (S +-180, L -105/+155, U -86/+160, R +-150, B -135/+90, T +-210 deg;
-  197, 190, 210, 410, 410, 610 deg/s). effort = peak link torque of the drive train in weld6.yaml (estimated).
+  Limits: position ranges and maximum speeds are the MA2010 data-sheet figures as ROS-Industrial's
+  motoman_ma2010_support description carries them (S +-180, L -105/+155, U -86/+160, R +-150, B -135/+90,
+  T +-210 deg; 197, 190, 210, 410, 410, 610 deg/s). effort = peak link torque of the drive train in weld6.yaml
+  (estimated).
 
   Masses, centres of mass and inertias are ESTIMATED (no published figures): boxes and cylinders sized like the
   real castings, 279 kg in total with the base. Inertias are about each link's centre of mass, link axes.

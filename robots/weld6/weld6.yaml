@@ -1,12 +1,13 @@
-# weld6: what the URDF cannot hold. Read by robots.description; every number is checked there on load.
+# weld6: what the URDF cannot hold. Read and checked (types, signs, cross-consistency) by robots.description.
 #
 # Units: SI (m, rad, s, kg, N·m, A, V, Ω, H) unless the key says otherwise: *_deg in degrees, *_rpm in
 # revolutions per minute, back_emf_v_per_krpm in V (rms, line to line) per 1000 min⁻¹.
 #
-# Sources. PUBLISHED (Yaskawa MA2010 documentation): joint ranges and maximum speeds (in weld6.urdf), the rated
+# Sources. PUBLISHED: joint ranges and maximum speeds (in weld6.urdf) as ROS-Industrial's motoman_ma2010_support
+# carries them from the MA2010 data sheet (the data sheet itself was not at hand); from the MA2010 manual the rated
 # payload 10 kg, the allowable wrist moments R/B 22 N·m, T 9.8 N·m and wrist inertias R/B 0.65 kg·m²,
-# T 0.17 kg·m², the mass ~280 kg. ESTIMATED here (no published figures): acceleration and jerk limits, link
-# masses and inertias (URDF), the torch and payload, and the whole drive train below, chosen to be consistent
+# T 0.17 kg·m²; the mass ~280 kg; the OPW lengths. ESTIMATED here (no published figures): acceleration and jerk
+# limits, link masses and inertias (URDF), the torch and payload, and the whole drive train below, chosen to be consistent
 # with the published figures (speeds reachable below the motor's maximum speed, holding and accelerating torques
 # within the peak torque, back-EMF at maximum speed below the DC bus).
 
