@@ -471,6 +471,9 @@ def _diagnose(files: list[Path], label: Path, text: str):
             _check_sqlite(f, text)
         elif f.suffix == ".mcap":
             _check_mcap_start(f, text)
+    if "database files are missing" in text:
+        names = ", ".join(Path(x).name for x in text.split("[", 1)[-1].strip("]").replace("'", "").split(", "))
+        raise RecordingError(f"{label}: files that metadata.yaml lists are missing: {names}")
     if "metadata" in text or "A metadata key" in text:
         raise RecordingError(f"{label}: damaged metadata.yaml: {text}")
     raise RecordingError(f"{label}: cannot be read: {text}")
