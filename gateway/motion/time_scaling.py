@@ -73,6 +73,7 @@ def scan_path(kin, path, q_start, robot, options: ScanOptions = ScanOptions()) -
                 raise PathRefused(f"target unreachable: {e}") from None
             raise PathRefused(f"IK fails at {format_s(s, path.unit)} of {total}: {e}") from None
 
+    solve(path.S, q_prev)        # an unreachable target says so before anything along the way does
     for i, s in enumerate(ss):
         q = solve(s, q_prev)
         if i > 0 and np.max(np.abs(q - q_prev)) > options.jump:
@@ -116,6 +117,12 @@ def _check_continuity(solve, s0, s1, q0, q1, options, path, robot, total):
         else:
             s0, q0 = sm, qm
     dq = np.abs(q1 - q0)
+    turns = np.abs(dq - 2.0 * math.pi * np.round(dq / (2.0 * math.pi)))
+    wrapped = [j for j in range(len(dq)) if dq[j] > math.pi and turns[j] < 1e-3]
+    if wrapped:      # the same angle a full turn away: the joint would have to pass its limit
+        j = wrapped[0]
+        raise PathRefused(f"J{j + 1} would leave its range {math.degrees(robot.q_min[j]):.1f}°.."
+                          f"{math.degrees(robot.q_max[j]):.1f}° at {format_s(s0, path.unit)} of {total}")
     j = int(np.argmax(dq))
     raise PathRefused(f"the joint solution jumps at {format_s(s0, path.unit)} of {total} (J{j + 1} by "
                       f"{math.degrees(dq[j]):.1f}°): the IK branch the move is on leaves the joint limits "
