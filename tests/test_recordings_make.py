@@ -1,6 +1,5 @@
 """make_recording -> read_seam round trip: frames, noise statistics, outliers, dropouts, latency, truth,
 poses, determinism by seed; SeamDescription from YAML with line numbers; SensorPath checks."""
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -205,3 +205,29 @@ def test_messages_of_an_unknown_topic():
             list(rec.messages(["/nope"]))
     with pytest.raises(RecordingError, match="closed"):
         list(rec.messages())
+
+
+ALL = [SICK, HUSKY, EMBAG] + sorted(p for p in REF.iterdir()) + sorted((R / "laser_profiles").iterdir()) + \
+      sorted((R / "can").iterdir())
+
+
+@pytest.mark.parametrize("path", ALL, ids=lambda p: p.name)
+def test_info_on_every_shared_recording_reads_or_refuses_in_one_line(path):
+    from gateway.recordings import info
+    try:
+        text = info(path).render()
+    except RecordingError as err:
+        assert "\n" not in str(err) and path.name in str(err)
+    else:
+        assert str(path) in text.splitlines()[0]
+
+
+def test_damage_inside_a_chunk_is_one_line(tmp_path):
+    data = bytearray(HUSKY.read_bytes())
+    for k in range(60_357, 60_357 + 64):          # inside an lz4/bz2 chunk of the bag
+        data[k] ^= 0xA5
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RecordingError) as err:
+        read_all(bad)
+    assert str(err.value).startswith(f"{bad}: damaged") and "\n" not in str(err.value)

@@ -16,7 +16,6 @@ Everything else that is damaged raises :class:`RecordingError` with one line nam
 from __future__ import annotations
 
 import heapq
-import sqlite3
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,11 +25,10 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag1 import Reader as Reader1, ReaderError as Reader1Error
 from rosbags.rosbag2 import Reader as Reader2, ReaderError as Reader2Error
-from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 
 from .errors import RecordingError
-from .msgtypes import SEAM_FRAME, typestore as seam_typestore
+from .msgtypes import typestore as seam_typestore
 
 ROS1_SUFFIXES = (".bag",)
 ROS2_SUFFIXES = (".mcap", ".db3")
@@ -92,8 +90,10 @@ class Recording:
                                  f"(it has: {', '.join(sorted(self.channels)) or 'none'})")
         try:
             yield from self._backend.messages(wanted)
-        except (Reader1Error, Reader2Error, AnyReaderError, sqlite3.Error, OSError) as err:
-            raise RecordingError(f"{self.path}: reading messages failed: {_one_line(err)}") from None
+        except Exception as err:  # noqa: BLE001
+            # the readers are rosbags'; whatever they trip over (asserts, seeks past the end, bad chunks)
+            # is damage in the file, and the user gets one line saying so
+            raise RecordingError(f"{self.path}: damaged data while reading messages: {_one_line(err)}") from None
 
     def decode(self, msg: Message) -> object:
         """Deserialize one message into a rosbags message object."""
@@ -102,7 +102,7 @@ class Recording:
             if self.ros_version == 1:
                 return self._backend.store.deserialize_ros1(msg.raw, msg.msgtype)
             return self._backend.store.deserialize_cdr(msg.raw, msg.msgtype)
-        except (SerdeError, AssertionError, struct.error, IndexError, ValueError) as err:
+        except Exception as err:  # noqa: BLE001  (a corrupt payload can fail anywhere in the generated code)
             raise RecordingError(f"{self.path}: {msg.topic}: a {msg.msgtype} message at log time "
                                  f"{msg.log_ns} ns does not decode: {_one_line(err)}") from None
 
@@ -309,7 +309,9 @@ def _open_any(files: list[Path], ros_version: int, label: Path):
         _diagnose(files, label, text)
     except FileNotFoundError as err:
         raise RecordingError(f"{label}: {_one_line(err)}") from None
-    except (Reader1Error, Reader2Error, TypesysError, KeyError, ValueError) as err:
+    except (RecordingError, _NeedsSalvage):
+        raise
+    except Exception as err:  # noqa: BLE001  (damage makes rosbags fail in many ways: one line for all)
         _diagnose(files, label, _one_line(err))
     raise AssertionError("unreachable")
 
@@ -380,7 +382,7 @@ def _register(store, conn, default, ros_version) -> str | None:
         else:
             return f"{kind} is not defined in the recording and is not a standard type"
         store.register(types)
-    except (TypesysError, KeyError, ValueError, AssertionError, IndexError) as err:
+    except Exception as err:  # noqa: BLE001  (a definition rosbags cannot take, whatever the reason)
         text = _one_line(err)
         if "Could not parse" in text:
             text = "rosbags cannot parse its definition"
@@ -594,7 +596,14 @@ def _open_salvaged(label: Path, files: list[Path], reason: str):
     return _SalvagedBackend(store, conns, messages), "mcap-salvaged", skipped, tuple(notes)
 
 
-def _one_line(err: BaseException) -> str:
-    text = " ".join(str(a) for a in err.args) if err.args else type(err).__name__
-    text = text.strip().splitlines()[0] if text.strip() else type(err).__name__
-    return text.rstrip(".: ")
+def _one_line(err: BaseException, limit: int = 200) -> str:
+    """The first line of an exception's text (its type name if it has none), at most ``limit`` characters."""
+    if isinstance(err, (Reader1Error, Reader2Error, AnyReaderError)) and err.args:
+        text = " ".join(str(a) for a in err.args)
+    else:
+        text = str(err)
+    text = text.strip().splitlines()[0].strip() if text.strip() else ""
+    text = text.rstrip(".: ") or type(err).__name__
+    if not isinstance(err, (Reader1Error, Reader2Error, AnyReaderError, RecordingError)):
+        text = f"{type(err).__name__}: {text}" if text != type(err).__name__ else text
+    return text if len(text) <= limit else text[:limit - 3] + "..."

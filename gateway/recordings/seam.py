@@ -8,7 +8,6 @@ frame_id; else none. Ground truth: ``/seam/truth`` (and ``/seam/truth_world``) w
 from __future__ import annotations
 
 from collections import Counter
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
