@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
 
 # FMU control modes (the FMU's IN_MODE): which loop the demand closes.
 FMU_OFF, FMU_POSITION, FMU_VELOCITY, FMU_TORQUE = 0, 1, 2, 3
@@ -63,11 +63,15 @@ class ProfileGenerator:
 
     def _limits(self, v_max: float, a_max: float, d_max: float, j_max: float) -> None:
         inp = self._inp
+        a_max, d_max = max(a_max, 1e-9), max(d_max, 1e-9)
         inp.max_velocity = [max(v_max, 1e-9)]
         # Ruckig's min_acceleration carries the deceleration limit; both must be non-zero
-        inp.max_acceleration = [max(a_max, 1e-9)]
-        inp.min_acceleration = [-max(d_max, 1e-9)]
-        inp.max_jerk = [j_max if j_max > 0 else math.inf]
+        inp.max_acceleration = [a_max]
+        inp.min_acceleration = [-d_max]
+        # A "linear ramp" (trapezoidal) profile: the acceleration steps within two cycles. Ruckig's infinite-jerk
+        # mode fails on some exact-fit stops, so a steep finite jerk stands in for the step.
+        steep = max(a_max, d_max) / (2.0 * self.cycle)
+        inp.max_jerk = [min(j_max, steep) if j_max > 0 else steep]
 
     def step(self) -> None:
         if not self.active:
@@ -76,9 +80,11 @@ class ProfileGenerator:
         inp, out = self._inp, self._out
         inp.current_position = [self.position]
         inp.current_velocity = [self.velocity]
-        # infinite jerk: the acceleration is free to jump, so do not carry it into the next plan
-        inp.current_acceleration = [self.acceleration if math.isfinite(inp.max_jerk[0]) else 0.0]
-        result = self._otg.update(inp, out)
+        inp.current_acceleration = [self.acceleration]
+        try:
+            result = self._otg.update(inp, out)
+        except RuckigError:
+            result = Result.Error
         if result not in (Result.Working, Result.Finished):
             # a plan Ruckig refuses (limits of zero, NaN): stop where we are rather than jump
             self.velocity = self.acceleration = 0.0

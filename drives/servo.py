@@ -1,0 +1,551 @@
+"""One simulated CiA-402 servo drive: a CiA 301 device, the 402 state machine and modes, and the FMU physics.
+
+Glue only: the device (drives.device) speaks CANopen, the state machine (drives.cia402) decides the power
+state, the generators (drives.modes) make the demand, the FMU (fmu) moves. Per cycle the plant calls, in
+this order, on every axis: ``set_load`` (robot dynamics), ``step`` (physics over the cycle that just ended),
+``update`` (the set-points that arrived take effect for the next cycle; actual values into the dictionary);
+then the device sends its TPDOs. So a TPDO after SYNC k carries the state at SYNC k and the answer to the
+controlword received before it, as a real drive's would.
+"""
+from __future__ import annotations
+
+import math
+
+from drives.axis import AxisModel
+from drives.cia402 import Options, PowerStateMachine, Ramp
+from drives.device import Device
+from drives.modes import FMU_OFF, FMU_POSITION, FMU_TORQUE, FMU_VELOCITY, Homing, ProfileGenerator
+from fmu import ServoFmu
+from fmu.variables import (IN_BRAKE, IN_FAULT_RESET, IN_LOAD_INERTIA, IN_LOAD_TORQUE, IN_MODE, IN_TARGET_POSITION,
+                           IN_TARGET_TORQUE, IN_TARGET_VELOCITY, IN_TORQUE_LIMIT_NEGATIVE, IN_TORQUE_LIMIT_POSITIVE,
+                           IN_TORQUE_OFFSET, IN_VELOCITY_OFFSET, OUT_CURRENT, OUT_FOLLOWING_ERROR_FAULT,
+                           OUT_INDEX_COUNT, OUT_INDEX_LATCH_POSITION, OUT_LINK_POSITION, OUT_LINK_VELOCITY,
+                           OUT_MOTOR_POSITION, OUT_POSITION_ACTUAL, OUT_POSITION_DEMAND, OUT_SHAFT_TORQUE,
+                           OUT_TORQUE_ACTUAL, OUT_TORQUE_DEMAND, OUT_TORQUE_SATURATED, OUT_VELOCITY_ACTUAL,
+                           OUT_VELOCITY_DEMAND)
+from gateway.protocol import emcy
+from gateway.protocol.abort import SdoAbort
+from gateway.protocol.cia402 import (CW_ABS_REL, CW_CHANGE_SET_IMMEDIATELY, CW_HALT, CW_NEW_SET_POINT, SW_INTERNAL_LIMIT,
+                                     SW_OMS12, SW_OMS13, SW_REMOTE, SW_TARGET_REACHED, SW_WARNING, Mode, State)
+
+PP, PV, HM, CSP, CSV, CST = (Mode.PROFILE_POSITION, Mode.PROFILE_VELOCITY, Mode.HOMING, Mode.CYCLIC_SYNC_POSITION,
+                             Mode.CYCLIC_SYNC_VELOCITY, Mode.CYCLIC_SYNC_TORQUE)
+VALID_MODES = frozenset(int(m) for m in Mode if m != Mode.NONE)
+NOT_ALLOWED_IN_STATE = 0x08000022
+INVALID_VALUE = 0x06090030
+
+# vendor objects → FMU parameters (tunable while running)
+TUNING = {0x2000: "pos_kp", 0x2001: "vel_kp", 0x2002: "vel_ti", 0x2003: "current_bw", 0x2004: "vel_ff_gain",
+          0x2005: "torque_ff_gain", 0x2006: "vel_filter_tc", 0x2007: "torque_filter_tc"}
+# 0x6007 abort connection option code: what a lost master heartbeat does
+ABORT_NONE, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
+STANDSTILL_CYCLES = 5
+
+
+class ServoDrive:
+    """One axis. ``model`` is constant; everything else here is the drive's state."""
+
+    def __init__(self, model: AxisModel, device: Device, fmu_path=None, *, cycle: float = 1e-3):
+        self.model = model
+        self.dev = device
+        self.fmu = ServoFmu(model.params, name=f"node{model.node_id}", fmu_path=fmu_path)
+        self.out = self.fmu.outputs.tolist()
+        self.psm = PowerStateMachine()
+        self.cycle = cycle
+        self.profile = ProfileGenerator(cycle)
+        self.homing = Homing()
+        self._k_motor = model.increments_per_motor_rad          # increments per motor rad
+        self._torque_base = model.rated_torque                  # N·m per 1000 ‰
+        self._per_mille = 1000.0 / model.rated_torque
+        self._current_per_mille = 1e6 / (model.drive.motor.rated_current * 1000.0)
+        self._shift = 0                                         # increments: position value − encoder count
+        self._last_cw = 0
+        self._mode = Mode.NONE
+        self._csp_prev = None                                   # motor rad: the last CSP target applied
+        self._hold = 0.0                                        # motor rad: position held when not moving
+        self._still = 0
+        self._pp_target = None                                  # motor rad: the set-point being moved to
+        self._pp_pending = None                                 # a buffered PP set-point (motor rad)
+        self._ack = False                                       # PP set-point acknowledge (bit 12)
+        self._reached_for = 0
+        self.fault_code = 0
+        self.faults: list[tuple[float, int, str]] = []          # (plant time, EMCY code, why) for the record
+        self._fault_reset_pulse = False
+        self.external_torque = 0.0                              # N·m, link side: a push from outside (tests)
+        self._install_hooks()
+
+    # ---- the device's hooks -------------------------------------------------------------------------------
+    def _install_hooks(self) -> None:
+        dev = self.dev
+        dev.on_write[(0x6060, 0)] = self._write_mode
+        # a real drive's application sees every controlword: handle each as it arrives, not once per cycle
+        dev.on_write[(0x6040, 0)] = self._controlword
+        dev.on_rpdo = self._rpdo
+        for index, name in TUNING.items():
+            dev.on_write[(index, 0)] = lambda v, name=name: self.fmu.set_parameter(name, float(v))
+        dev.on_write[(0x6065, 0)] = lambda v: self.fmu.set_parameter("fe_window", v / self._k_motor)
+        dev.on_write[(0x6066, 0)] = lambda v: self.fmu.set_parameter("fe_timeout", v * 1e-3)
+        for key in ((0x608F, 1), (0x608F, 2), (0x6091, 1), (0x6091, 2), (0x6076, 0)):
+            dev.on_write[key] = self._write_scaling(key)
+        dev.on_nmt = self._nmt
+        dev.on_heartbeat_lost = self._master_lost
+
+    def _write_mode(self, value) -> None:
+        if value not in VALID_MODES and value != 0:
+            raise SdoAbort(INVALID_VALUE, f"mode {value} is not supported (0x6502)")
+
+    def _rpdo(self, number: int) -> None:
+        cw = self.dev.values[(0x6040, 0)]
+        if cw != self._last_cw:
+            self._controlword(cw)
+
+    def _write_scaling(self, key):
+        def check(value) -> None:
+            # the physics is built for the drive train it has: scaling follows it, not the other way round
+            if self.psm.drive_function_enabled:
+                raise SdoAbort(NOT_ALLOWED_IN_STATE, "factor group is fixed while the drive is enabled")
+            if value != self.dev.factory.get(key, value):
+                raise SdoAbort(INVALID_VALUE, f"0x{key[0]:04X}:{key[1]} is fixed by this axis's drive train")
+        return check
+
+    def _nmt(self, old, new, command) -> None:
+        if old == "INITIALISING" or command is None:
+            # reset node / power-on: the device values came back; the drive's own state goes with them
+            self._reset_scaling()
+        if self.fault_code and self.dev.values.get((0x1001, 0), 0) == 0:
+            # reset communication cleared the error register: a fault still active is raised again
+            self.dev.emcy(self.fault_code)
+
+    def _master_lost(self, producer: int) -> None:
+        option = self.dev.values.get((0x6007, 0), ABORT_FAULT)
+        if option == ABORT_FAULT:
+            self.fault(emcy.HEARTBEAT, f"heartbeat of node {producer} lost")
+        elif option == ABORT_QUICK_STOP and self.psm.state is State.OPERATION_ENABLED:
+            self.psm.controlword(0x02, self.options())
+        elif option == ABORT_DISABLE_VOLTAGE:
+            self.psm.controlword(0x00, self.options())
+
+    def power_on(self) -> None:
+        self.psm.power_on()
+        self.dev.power_on()
+        self._reset_scaling()
+        self._hold = self.out[OUT_POSITION_ACTUAL]
+        self._publish(0.0)
+
+    def _reset_scaling(self) -> None:
+        self._shift = 0
+        self._apply_tuning()
+
+    def _apply_tuning(self) -> None:
+        v = self.dev.values
+        for index, name in TUNING.items():
+            self.fmu.set_parameter(name, float(v[(index, 0)]))
+        self.fmu.set_parameter("fe_window", v[(0x6065, 0)] / self._k_motor)
+        self.fmu.set_parameter("fe_timeout", v[(0x6066, 0)] * 1e-3)
+
+    def options(self) -> Options:
+        v = self.dev.values
+        return Options(quick_stop=v[(0x605A, 0)], shutdown=v[(0x605B, 0)], disable_operation=v[(0x605C, 0)],
+                       fault_reaction=v[(0x605E, 0)])
+
+    # ---- faults -----------------------------------------------------------------------------------------
+    def fault(self, code: int, why: str, now: float | None = None) -> None:
+        """A fault inside the drive: transition 13, EMCY, error code 0x603F; the fault reaction follows."""
+        first = self.psm.fault(self.options())
+        if first or code != self.fault_code:
+            self.fault_code = code
+            self.dev.values[(0x603F, 0)] = code
+            self.dev.emcy(code, why.encode()[:5] if False else b"")
+            self.faults.append((self.dev.clock() if now is None else now, code, why))
+        if first:
+            self._begin_stop()
+
+    # ---- per cycle: the plant calls these ---------------------------------------------------------------
+    def set_load(self, torque: float, inertia: float) -> None:
+        inp = self.fmu.inputs
+        inp[IN_LOAD_TORQUE] = torque - self.external_torque
+        inp[IN_LOAD_INERTIA] = inertia
+
+    def step(self, h: float) -> None:
+        self.fmu.step(h)
+        self.out = self.fmu.outputs.tolist()    # Python floats: numpy scalars cost ~10x per operation here
+        if self._fault_reset_pulse:
+            self.fmu.inputs[IN_FAULT_RESET] = 0.0
+            self._fault_reset_pulse = False
+
+    def update(self, now: float) -> None:
+        """After the physics step: watch for faults, take the new commands, set the next demand, publish."""
+        out = self.out
+        if out[OUT_FOLLOWING_ERROR_FAULT] > 0.5 and self.psm.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
+            self.fault(emcy.FOLLOWING_ERROR,
+                       f"following error {abs(out[OUT_POSITION_DEMAND] - out[OUT_POSITION_ACTUAL]):.4g} rad "
+                       f"beyond the window for {self.dev.values[(0x6066, 0)]} ms", now)
+        v = self.dev.values
+        cw = v[(0x6040, 0)]
+        if cw != self._last_cw:
+            self._controlword(cw)
+        mode = v[(0x6060, 0)]
+        if mode != self._mode:
+            self._change_mode(mode)
+        self._demand(cw)
+        self._publish(now)
+
+    # ---- commands ---------------------------------------------------------------------------------------
+    def _controlword(self, cw: int) -> None:
+        mode = self.dev.values[(0x6060, 0)]
+        if mode != self._mode:
+            self._change_mode(mode)         # a mode written just before the controlword applies first
+        before = self.psm.state
+        rising_reset = cw & 0x80 and not self._last_cw & 0x80
+        if rising_reset and before is State.FAULT:
+            self.psm.clear_fault_cause()
+        self.psm.controlword(cw, self.options())
+        after = self.psm.state
+        if before is State.FAULT and after is not State.FAULT:
+            self._fault_cleared()
+        if after is State.OPERATION_ENABLED and before is not State.OPERATION_ENABLED:
+            self._take_over()
+        elif self.psm.stop is not None and before is State.OPERATION_ENABLED:
+            self._begin_stop()
+        if self._mode == PP and after is State.OPERATION_ENABLED and self.psm.stop is None:
+            self._pp_controlword(cw)
+        if self._mode == HM and after is State.OPERATION_ENABLED and cw & CW_NEW_SET_POINT \
+                and not self._last_cw & CW_NEW_SET_POINT:
+            out = self.out
+            self.homing.start(self.dev.values[(0x6098, 0)], self._home_switch(), int(out[OUT_INDEX_COUNT]))
+        self._last_cw = cw
+
+    def _fault_cleared(self) -> None:
+        self.fmu.inputs[IN_FAULT_RESET] = 1.0                   # a rising edge, held for one step
+        self._fault_reset_pulse = True
+        self.fault_code = 0
+        self.dev.values[(0x603F, 0)] = 0
+        self.dev.emcy_clear()
+
+    def _change_mode(self, mode: int) -> None:
+        self._mode = Mode(mode) if mode in VALID_MODES else Mode.NONE
+        self._csp_prev = None
+        self._pp_target = self._pp_pending = None
+        self.homing = Homing()
+        if self.psm.follows_command:
+            self._take_over()
+
+    def _take_over(self) -> None:
+        """Entering OPERATION ENABLED or a new mode: the demand starts where the axis is."""
+        out = self.out
+        self._hold = out[OUT_POSITION_ACTUAL]
+        self.profile.reset(self._hold, 0.0)
+        self._csp_prev = None
+        self._still = 0
+
+    def _pp_controlword(self, cw: int) -> None:
+        v = self.dev.values
+        if cw & CW_NEW_SET_POINT and not self._last_cw & CW_NEW_SET_POINT:
+            target = self._to_motor(v[(0x607A, 0)])
+            if cw & CW_ABS_REL:
+                base = self._pp_target if self._pp_target is not None else self.profile.position
+                target = base + v[(0x607A, 0)] / self._k_motor
+            target = self._clamp_limits(target)
+            if self._pp_target is None or cw & CW_CHANGE_SET_IMMEDIATELY or self.profile.finished:
+                self._pp_start(target)
+            else:
+                self._pp_pending = target                       # single set-point buffered until reached
+            self._ack = True
+        elif not cw & CW_NEW_SET_POINT:
+            self._ack = False
+
+    def _pp_start(self, target: float) -> None:
+        v = self.dev.values
+        k = self._k_motor
+        vmax = min(v[(0x6081, 0)], v[(0x607F, 0)]) / k
+        jerk = math.inf if v[(0x6086, 0)] != 3 else 50.0 * v[(0x6083, 0)] / k
+        self.profile.move_to(target, vmax, v[(0x6083, 0)] / k, v[(0x6084, 0)] / k, jerk)
+        self._pp_target = target
+        self._reached_for = 0
+
+    # ---- the demand for the next cycle ------------------------------------------------------------------
+    def _demand(self, cw: int) -> None:
+        inp = self.fmu.inputs
+        psm = self.psm
+        v = self.dev.values
+        limit = v[(0x6072, 0)] * 1e-3 * self._torque_base
+        inp[IN_TORQUE_LIMIT_POSITIVE] = limit
+        inp[IN_TORQUE_LIMIT_NEGATIVE] = limit
+        if not psm.drive_function_enabled:
+            inp[IN_MODE] = FMU_OFF
+            inp[IN_BRAKE] = 1.0
+            self._hold = self.out[OUT_POSITION_ACTUAL]
+            return
+        inp[IN_BRAKE] = 0.0
+        if psm.stop is not None or psm.state is not State.OPERATION_ENABLED:
+            self._stopping()
+            return
+        mode = self._mode
+        if mode == CSP:
+            target = self._clamp_limits(self._to_motor(v[(0x607A, 0)]))
+            self._csp_prev = target
+            inp[IN_MODE] = FMU_POSITION
+            inp[IN_TARGET_POSITION] = target
+            inp[IN_VELOCITY_OFFSET] = v[(0x60B1, 0)] / self._k_motor
+            inp[IN_TORQUE_OFFSET] = v[(0x60B2, 0)] * 1e-3 * self._torque_base
+        elif mode == CSV:
+            inp[IN_MODE] = FMU_VELOCITY
+            inp[IN_TARGET_VELOCITY] = v[(0x60FF, 0)] / self._k_motor
+            inp[IN_VELOCITY_OFFSET] = v[(0x60B1, 0)] / self._k_motor
+            inp[IN_TORQUE_OFFSET] = v[(0x60B2, 0)] * 1e-3 * self._torque_base
+        elif mode == CST:
+            inp[IN_MODE] = FMU_TORQUE
+            inp[IN_TARGET_TORQUE] = v[(0x6071, 0)] * 1e-3 * self._torque_base
+            inp[IN_TORQUE_OFFSET] = v[(0x60B2, 0)] * 1e-3 * self._torque_base
+        elif mode == PP:
+            self._profile_position(cw)
+        elif mode == PV:
+            self._profile_velocity(cw)
+        elif mode == HM:
+            self._homing_step(cw)
+        else:
+            self._position(self._hold)                          # no mode: hold where enabled
+        if mode in (PP, PV, HM):
+            inp[IN_VELOCITY_OFFSET] = 0.0
+            inp[IN_TORQUE_OFFSET] = 0.0
+
+    def _position(self, target: float) -> None:
+        inp = self.fmu.inputs
+        inp[IN_MODE] = FMU_POSITION
+        inp[IN_TARGET_POSITION] = target
+
+    def _profile_position(self, cw: int) -> None:
+        v = self.dev.values
+        g = self.profile
+        if cw & CW_HALT:
+            if g.active and g.velocity != 0.0:
+                self._ramp_down(self._halt_ramp())
+        elif self._pp_target is not None and not g.active and g.position != self._pp_target:
+            self._pp_start(self._pp_target)                    # halt released: carry on to the target
+        g.step()
+        self._position(g.position)
+        if g.finished and self._pp_pending is not None and not cw & CW_HALT:
+            target, self._pp_pending = self._pp_pending, None
+            self._pp_start(target)
+        window = v[(0x6067, 0)] / self._k_motor
+        if self._pp_target is not None and g.finished and abs(self.out[OUT_POSITION_ACTUAL]
+                                                              - self._pp_target) <= window:
+            self._reached_for += 1
+        else:
+            self._reached_for = 0
+
+    def _profile_velocity(self, cw: int) -> None:
+        v = self.dev.values
+        g = self.profile
+        k = self._k_motor
+        target = 0.0 if cw & CW_HALT else v[(0x60FF, 0)] / k
+        if not g.active or g._inp.target_velocity[0] != target:
+            g.ramp_to_velocity(target, v[(0x6083, 0)] / k, v[(0x6084, 0)] / k)
+        g.step()
+        self._position(g.position)
+
+    def _homing_step(self, cw: int) -> None:
+        h = self.homing
+        v = self.dev.values
+        g = self.profile
+        k = self._k_motor
+        out = self.out
+        if cw & CW_HALT and h.running:
+            h.abort("halted")
+        if h.phase == "switch" or h.phase == "index":
+            h.update(self._home_switch(), int(out[OUT_INDEX_COUNT]), out[OUT_INDEX_LATCH_POSITION],
+                     out[OUT_POSITION_ACTUAL])
+            speed = (v[(0x6099, 1)] if h.phase == "switch" else v[(0x6099, 2)]) / k
+            target = h.direction * speed if h.running and h.phase != "stopping" else 0.0
+            if not g.active or g._inp.target_velocity[0] != target:
+                g.ramp_to_velocity(target, v[(0x609A, 0)] / k, v[(0x609A, 0)] / k)
+        elif h.phase == "stopping":
+            if not g.active or g._inp.target_velocity[0] != 0.0:
+                g.ramp_to_velocity(0.0, v[(0x609A, 0)] / k, v[(0x609A, 0)] / k)
+            if g.finished:
+                h.stopped()
+        if h.phase == "done" and h.home_motor_position is None and h.method in (35, 37):
+            h.home_motor_position = out[OUT_POSITION_ACTUAL]
+        if h.phase == "done" and h.home_motor_position is not None:
+            # the home position takes the value of 0x607C (home offset)
+            self._shift = v[(0x607C, 0)] - int(round(h.home_motor_position * k))
+            h.home_motor_position = None
+        g.step()
+        self._position(g.position)
+
+    def _home_switch(self) -> bool:
+        return self.out[OUT_LINK_POSITION] >= self.model.home_switch
+
+    # ---- stopping ---------------------------------------------------------------------------------------
+    def _halt_ramp(self) -> Ramp:
+        return {1: Ramp.SLOW_DOWN, 2: Ramp.QUICK_STOP, 3: Ramp.CURRENT_LIMIT, 4: Ramp.VOLTAGE_LIMIT}.get(
+            self.dev.values[(0x605D, 0)], Ramp.SLOW_DOWN)
+
+    def _begin_stop(self) -> None:
+        """A stop began (quick stop, fault reaction, slow-down before disable): ramp from the present motion."""
+        out = self.out
+        demand_v = out[OUT_VELOCITY_DEMAND] if self._mode != CST else out[OUT_VELOCITY_ACTUAL]
+        self.profile.reset(out[OUT_POSITION_DEMAND], demand_v)
+        self._still = 0
+        if self.psm.stop is not None:
+            self._ramp_down(self.psm.stop.ramp)
+
+    def _ramp_down(self, ramp: Ramp) -> None:
+        v = self.dev.values
+        k = self._k_motor
+        if ramp is Ramp.SLOW_DOWN:
+            decel = v[(0x6084, 0)] / k
+        elif ramp is Ramp.QUICK_STOP:
+            decel = v[(0x6085, 0)] / k
+        else:                                                   # current / voltage limit: as hard as torque allows
+            decel = 1e9
+        self.profile.ramp_to_velocity(0.0, decel, decel)
+
+    def _stopping(self) -> None:
+        psm = self.psm
+        out = self.out
+        stop = psm.stop
+        if stop is None:                                        # QUICK STOP ACTIVE, holding (codes 5–8)
+            self._position(self.profile.position)
+            return
+        g = self.profile
+        if stop.ramp in (Ramp.CURRENT_LIMIT, Ramp.VOLTAGE_LIMIT):
+            inp = self.fmu.inputs
+            inp[IN_MODE] = FMU_VELOCITY
+            inp[IN_TARGET_VELOCITY] = 0.0
+            inp[IN_VELOCITY_OFFSET] = inp[IN_TORQUE_OFFSET] = 0.0
+            g.reset(out[OUT_POSITION_ACTUAL], 0.0)
+        else:
+            g.step()
+            self._position(g.position)
+            self.fmu.inputs[IN_VELOCITY_OFFSET] = self.fmu.inputs[IN_TORQUE_OFFSET] = 0.0
+        window = max(self.dev.values[(0x606D, 0)], 1) / self._k_motor
+        if g.finished and abs(out[OUT_VELOCITY_ACTUAL]) <= window:
+            self._still += 1
+        else:
+            self._still = 0
+        if self._still >= STANDSTILL_CYCLES:
+            self._hold = g.position
+            psm.standstill()
+            if psm.state is State.OPERATION_ENABLED:
+                self._take_over()
+
+    # ---- conversions and limits ---------------------------------------------------------------------------
+    def _to_motor(self, position: int) -> float:
+        return (position - self._shift) / self._k_motor
+
+    def _clamp_limits(self, motor: float) -> float:
+        v = self.dev.values
+        lo, hi = v[(0x607D, 1)], v[(0x607D, 2)]
+        if lo >= hi:                                            # CiA 402: min ≥ max switches the limits off
+            self._limited = False
+            return motor
+        lo_m, hi_m = self._to_motor(lo), self._to_motor(hi)
+        self._limited = not lo_m <= motor <= hi_m
+        return min(max(motor, lo_m), hi_m)
+
+    _limited = False
+
+    # ---- actual values into the dictionary --------------------------------------------------------------
+    def _publish(self, now: float) -> None:
+        out = self.out
+        v = self.dev.values
+        k = self._k_motor
+        shift = self._shift
+        raw = int(round(out[OUT_POSITION_ACTUAL] * k))
+        pos = raw + shift
+        demand = int(round(out[OUT_POSITION_DEMAND] * k)) + shift
+        v[(0x6064, 0)] = pos
+        v[(0x6063, 0)] = raw
+        v[(0x6062, 0)] = demand
+        v[(0x606C, 0)] = int(round(out[OUT_VELOCITY_ACTUAL] * k))
+        v[(0x606B, 0)] = int(round(out[OUT_VELOCITY_DEMAND] * k))
+        base = self._per_mille
+        v[(0x6077, 0)] = _i16(out[OUT_TORQUE_ACTUAL] * base)
+        v[(0x6074, 0)] = _i16(out[OUT_TORQUE_DEMAND] * base)
+        v[(0x6078, 0)] = _i16(out[OUT_CURRENT] * self._current_per_mille)
+        v[(0x60F4, 0)] = demand - pos if self.psm.drive_function_enabled else 0
+        v[(0x60FD, 0)] = 0x4 if out[OUT_LINK_POSITION] >= self.model.home_switch else 0
+        v[(0x6061, 0)] = int(self._mode)
+        v[(0x6041, 0)] = self._statusword()
+
+    def _statusword(self) -> int:
+        psm = self.psm
+        sw = psm.statusword_bits() | SW_REMOTE
+        out = self.out
+        if out[OUT_TORQUE_SATURATED] > 0.5 or self._limited:
+            sw |= SW_INTERNAL_LIMIT
+        if self.fault_code and psm.state is not State.FAULT:
+            sw |= SW_WARNING
+        mode = self._mode
+        if psm.state is State.QUICK_STOP_ACTIVE or (psm.stop is not None and psm.state is State.OPERATION_ENABLED):
+            if self._still >= STANDSTILL_CYCLES or psm.stop is None:
+                sw |= SW_TARGET_REACHED
+            return sw
+        if psm.state is not State.OPERATION_ENABLED:
+            return sw
+        if mode in (CSP, CSV, CST):
+            sw |= SW_OMS12                                       # drive follows the command value
+            if mode == CSP and out[OUT_FOLLOWING_ERROR_FAULT] > 0.5:
+                sw |= SW_OMS13
+        elif mode == PP:
+            if self._ack:
+                sw |= SW_OMS12
+            if self._reached_for >= max(1, self.dev.values[(0x6068, 0)]):
+                sw |= SW_TARGET_REACHED
+        elif mode == PV:
+            g = self.profile
+            if g.finished:
+                sw |= SW_TARGET_REACHED
+            if abs(out[OUT_VELOCITY_ACTUAL]) * self._k_motor <= self.dev.values[(0x606D, 0)]:
+                sw |= SW_OMS12                                   # speed = 0
+        elif mode == HM:
+            h = self.homing
+            if h.attained:
+                sw |= SW_OMS12 | SW_TARGET_REACHED
+            elif h.phase == "error":
+                sw |= SW_OMS13
+            elif h.phase == "idle":
+                sw |= SW_TARGET_REACHED
+        return sw
+
+    # ---- for tests and the plant's record -----------------------------------------------------------------
+    @property
+    def link_position(self) -> float:
+        """rad, the true link angle (the plant's truth, not what the encoder says)."""
+        return self.out[OUT_LINK_POSITION]
+
+    @property
+    def link_velocity(self) -> float:
+        return self.out[OUT_LINK_VELOCITY]
+
+    @property
+    def motor_torque(self) -> float:
+        """N·m, motor air-gap torque."""
+        return self.out[OUT_TORQUE_ACTUAL]
+
+    @property
+    def shaft_torque(self) -> float:
+        """N·m, link side: what the gear transmits."""
+        return self.out[OUT_SHAFT_TORQUE]
+
+    @property
+    def motor_position(self) -> float:
+        return self.out[OUT_MOTOR_POSITION]
+
+    @property
+    def following_error(self) -> float:
+        """rad, motor side: demand − actual."""
+        return self.out[OUT_POSITION_DEMAND] - self.out[OUT_POSITION_ACTUAL]
+
+    @property
+    def state(self) -> State:
+        return self.psm.state
+
+    def close(self) -> None:
+        self.fmu.close()
+
+
+def _i16(x: float) -> int:
+    r = int(round(x))
+    return r if -32768 <= r <= 32767 else (32767 if r > 0 else -32768)
