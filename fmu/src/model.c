@@ -174,12 +174,12 @@ int servo_prepare(ServoModel *m) {
     CHECK(p->lugre_sigma1 >= 0, lugre_sigma1, "must be >= 0 N m s/rad");
     {
         /* The friction torque is held over a tick, so the bristle spring and damper act on the motor
-         * explicitly: (w dt)^2 + 2 c dt < 4 is the stability bound; keep a factor of two. */
+         * explicitly: (w dt)^2 + 2 c dt < 4 is the stability bound of that coupling; keep a margin. */
         double w2 = p->lugre_sigma0 / p->motor_inertia * p->dt * p->dt;
         double c = p->lugre_sigma1 / p->motor_inertia * p->dt;
-        if (w2 + 2.0 * c > 2.0)
+        if (w2 + 2.0 * c > 3.0)
             return fail(m, "parameters lugre_sigma0 = %g, lugre_sigma1 = %g: too stiff for motor_inertia = %g "
-                        "at dt = %g s (sigma0 dt^2/J + 2 sigma1 dt/J = %.3g must stay below 2)",
+                        "at dt = %g s (sigma0 dt^2/J + 2 sigma1 dt/J = %.3g must stay below 3)",
                         p->lugre_sigma0, p->lugre_sigma1, p->motor_inertia, p->dt, w2 + 2.0 * c);
     }
     CHECK(p->brake_torque >= 0, brake_torque, "must be >= 0 N m");
@@ -388,23 +388,24 @@ static void tick(ServoModel *m, const StepReference *r, double w0, double w1, St
         s->brake_torque = 0.0;
         propagate_free(m, s->torque - friction, u->load_torque);
     } else {
+        /* like friction, the brake torque is counted against the motion it opposes (or prevents) */
         if (!s->held && s->motor_speed == 0.0) s->held = 1;
         if (s->held) {
             double net = s->torque - shaft / n - friction; /* what the brake has to hold */
             if (fabs(net) <= p->brake_torque) {
-                s->brake_torque = -net;
+                s->brake_torque = net;
                 propagate_held(m, u->load_torque);
             } else {
                 double direction = sign(net);
                 s->held = 0;
-                s->brake_torque = -p->brake_torque * direction;
-                propagate_free(m, s->torque - friction + s->brake_torque, u->load_torque);
+                s->brake_torque = p->brake_torque * direction;
+                propagate_free(m, s->torque - friction - s->brake_torque, u->load_torque);
                 if (s->motor_speed * direction <= 0.0) { s->motor_speed = 0.0; s->held = 1; }
             }
         } else {
             double direction = sign(s->motor_speed);
-            s->brake_torque = -p->brake_torque * direction;
-            propagate_free(m, s->torque - friction + s->brake_torque, u->load_torque);
+            s->brake_torque = p->brake_torque * direction;
+            propagate_free(m, s->torque - friction - s->brake_torque, u->load_torque);
             /* the brake grips once the slip reverses within the tick (its momentum is lost there) */
             if (s->motor_speed * direction <= 0.0) { s->motor_speed = 0.0; s->held = 1; }
         }

@@ -174,7 +174,7 @@ typedef struct {
     double link_angle, link_speed;     /* true link, rad, rad/s */
     double bristle;             /* LuGre z, rad */
     double friction;            /* last friction torque */
-    double brake_torque;        /* last brake torque on the motor */
+    double brake_torque;        /* last brake torque, counted like friction: J_m a = torque - shaft/N - F - B */
     int held;                   /* brake engaged and motor stuck */
     double torque;              /* air-gap torque (current-loop output) */
     double torque_filtered;     /* torque-command filter state */

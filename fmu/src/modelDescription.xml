@@ -160,9 +160,9 @@
     <!-- 63 --><ScalarVariable name="current" valueReference="2019" causality="output" variability="continuous"
       description="Phase current, A rms, signed: torque_actual / torque_constant"><Real unit="A"/></ScalarVariable>
     <!-- 64 --><ScalarVariable name="friction_torque" valueReference="2020" causality="output" variability="continuous"
-      description="Friction torque on the motor (LuGre), last internal step"><Real unit="N.m"/></ScalarVariable>
+      description="Friction torque F on the motor (LuGre), last internal step; it enters as J_m a = torque_actual - shaft_torque/N - F - brake, so it has the sign of the motion it opposes"><Real unit="N.m"/></ScalarVariable>
     <!-- 65 --><ScalarVariable name="brake_torque_actual" valueReference="2021" causality="output" variability="continuous"
-      description="Torque the brake applied to the motor, last internal step"><Real unit="N.m"/></ScalarVariable>
+      description="Brake torque B on the motor, last internal step; it enters as J_m a = torque_actual - shaft_torque/N - F - B: like friction it has the sign of the motion it opposes (while holding, of the motion it prevents)"><Real unit="N.m"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
