@@ -82,6 +82,15 @@ def test_truth_and_poses(made, path):
     assert np.allclose(track.truth.world, world, atol=1e-12)
 
 
+def test_world_points_of_a_noiseless_recording_are_the_truth(tmp_path, path):
+    d = SeamDescription(lateral=(Sine(0.002, 0.1),), height=(Ramp(0.0, 0.3, 0.001),))
+    track = read_seam(make_recording(tmp_path / "clean", d, path))
+    assert np.allclose(track.world_points(), track.truth.world, atol=1e-12)
+    # the nominal poses given instead give the same here, as the recording was made on them
+    nominal = np.column_stack([path.position, path.orientation])
+    assert np.allclose(track.world_points(nominal), track.truth.world, atol=1e-12)
+
+
 def test_noise_outliers_dropouts_latency(made, path, description):
     _, track = made
     lat, hei = truth_of(path.s)

@@ -42,6 +42,39 @@ def test_healthy_recordings_read_completely(path, storage, topics, messages):
     assert rec.skipped == () and rec.notes == ()
 
 
+def test_ros1_split_bags_open_together(tmp_path):
+    from rosbags.rosbag1 import Writer
+    from gateway.recordings import typestore
+    store = typestore(1)
+    Str = store.types["std_msgs/msg/String"]
+    folder = tmp_path / "split"
+    folder.mkdir()
+    for part in range(2):
+        with Writer(folder / f"run_{part}.bag") as w:
+            c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+            for k in range(5):
+                w.write(c, (part * 5 + k) * 1_000_000, store.serialize_ros1(Str(data=f"{part}.{k}"), c.msgtype))
+    bags = sorted(folder.glob("*.bag"))
+    for opened in (open_recording(bags), open_recording(folder)):
+        with opened as rec:
+            texts = [rec.decode(m).data for m in rec.messages()]
+        assert texts == [f"{p}.{k}" for p in range(2) for k in range(5)]
+        assert rec.storage == "ros1" and len(rec.files) == 2
+
+
+def test_unknown_type_without_definition_is_skipped(tmp_path):
+    bag = copy_folder(REF / "sqlite3__cdr_test", tmp_path / "nodefs")
+    db = sqlite3.connect(bag / "cdr_test_0.db3")
+    db.execute("delete from message_definitions")            # as older rosbag2 versions recorded
+    db.commit()
+    db.close()
+    rec = open_recording(bag)
+    assert rec.channels == {}
+    assert {s.topic for s in rec.skipped} == {"/array_topic", "/test_topic"}
+    assert all("unknown" in s.reason or "not a standard type" in s.reason for s in rec.skipped)
+    rec.close()
+
+
 def test_custom_ros1_type_decodes_from_its_embedded_definition():
     with open_recording(SICK) as rec:
         assert rec.channels["/radar"].msgtype == "sick_scan/msg/RadarScan"

@@ -444,7 +444,7 @@ def _channels(backend: _Backend, skipped: list[Skipped]) -> tuple[dict[str, Chan
             continue
         msgtype = types.pop()
         if msgtype not in backend.store.fielddefs:
-            skipped.append(Skipped(topic, msgtype, count, "its type is unknown (no definition in the recording)"))
+            skipped.append(Skipped(topic, msgtype, count, "its type is unknown (no definition in the recording, not a standard ROS type)"))
             continue
         channels[topic] = Channel(topic, msgtype, count)
         keep.append(topic)

@@ -119,7 +119,7 @@ class BagInfo:
             count = "0 (empty)" if t.empty else str(t.count)
             rows.append((t.topic, t.msgtype, count, rate, iv, _dur(t.duration_s), str(len(t.gaps)), back, lag))
         widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
-        for r in rows:
+        for r in rows if len(rows) > 1 else ():
             lines.append("  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
         for t in self.topics:
             if t.gaps:

@@ -77,3 +77,19 @@ class SeamTrack:
     @property
     def valid_fraction(self) -> float:
         return float(np.mean(self.valid)) if len(self) else 0.0
+
+    def world_points(self, poses: np.ndarray | None = None) -> np.ndarray:
+        """Measured seam points in the world (N×3, m): each capture pose applied to (0, lateral, height).
+
+        ``poses``: N×7 capture poses to use instead of the recorded ones (e.g. the nominal path at the
+        capture stamps when the recording has none). Rows are NaN for invalid frames and missing poses.
+        """
+        from .poses import quat_rotate
+
+        poses = self.pose if poses is None else np.asarray(poses, dtype=float)
+        if poses is None:
+            raise ValueError(f"{self.path}: {self.topic}: the recording has no sensor poses; pass the nominal ones")
+        if poses.shape != (len(self), 7):
+            raise ValueError(f"poses have shape {poses.shape}, expected ({len(self)}, 7)")
+        local = np.column_stack([np.zeros(len(self)), self.lateral, self.height])
+        return poses[:, :3] + quat_rotate(poses[:, 3:], local)
