@@ -24,6 +24,9 @@ Example (all lengths m, times s, rates per frame)::
 Components: ``sine`` (amplitude, wavelength, phase rad = 0, start/end m: zero outside), ``step`` (at,
 delta: delta from s >= at on), ``ramp`` (start, end, delta: 0 before, linear, delta after), ``polyline``
 (points [[s, value], ...], s increasing; linear between, held outside).
+
+Spatter frames keep a normal quality and valid = true, as a real sensor reports them (it cannot tell);
+dropped frames have valid = false, quality 0 and NaN lateral/height.
 """
 from __future__ import annotations
 

@@ -1,0 +1,1 @@
+"""ROS message definitions of the project (package data: ``SeamFrame.msg``)."""
