@@ -1,8 +1,16 @@
 /* Servo-drive equations (see model.h). One tick of dt, in this order:
  *   controller (from the encoder reading at the tick's start) -> torque-command filter and limits
  *   -> current loop (first-order lag, exact) -> friction (LuGre, exact bristle update) and brake
- *   -> drive train over dt (exact for the linear two-mass part, the torques held over the tick)
- *   -> encoder, velocity estimate, index pulse, following-error monitor. */
+ *   -> drive train over dt -> encoder, velocity estimate, index pulse, following-error monitor.
+ *
+ * Drive train: with the motor angle seen from the link (phi = theta_m / N, inertia J1 = J_m N^2) the
+ * two-mass system splits into the centre of inertia, a double integrator, and the twist x = phi - theta_l,
+ * a damped oscillator x'' + (d/mu) x' + (k/mu) x = f (mu the reduced inertia). With the air-gap, friction,
+ * brake and load torques held over the tick both are integrated exactly (the oscillator by its matrix
+ * exponential), so a stiff gear costs no stability at any dt. What is not exact is the splitting: friction
+ * and brake are evaluated at the tick's start and held, which bounds the bristle stiffness and damping the
+ * tick can carry (checked in servo_prepare). Semi-implicit Euler would instead need dt well below the gear's
+ * period (a 2e5 N m/rad gear on a light wrist link rings at kHz). */
 #include "model.h"
 
 #include <math.h>
