@@ -64,7 +64,10 @@ def _unit(fmu_path: Path) -> _Unit:
 def _unpack(fmu_path: Path) -> _Unit:
     data = fmu_path.read_bytes()
     root = cache_dir() / "fmu"
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise FmuError(f"cannot create the FMU cache folder {root}: {e.strerror}") from None
     folder = root / f"unpacked-{hashlib.sha256(data).hexdigest()[:20]}"
     if not folder.is_dir():  # unpack beside, then rename: another process may be doing the same
         tmp = tempfile.mkdtemp(dir=root, prefix=".unpack-")
@@ -111,6 +114,9 @@ def _callbacks(messages: list[str]) -> tuple[fmi2CallbackFunctions, object]:
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     return cb, keep
+
+
+assert OUT_TIME == 0  # the fast step reads it as out[0]
 
 
 class ServoFmu:
@@ -185,7 +191,8 @@ class ServoFmu:
         failed = weakref.WeakMethod(self._step_failed)
 
         def step(h: float) -> None:
-            # after close() c is NULL, which the FMU refuses: a kept reference to step cannot crash
+            # out[0] is OUT_TIME, the FMU's own clock; after close() c is NULL, which the FMU refuses, so a
+            # reference to step kept beyond close() cannot crash
             if set_real(c, vr_in, n_in, buf_in) or do_step(c, out[0], h, 1) or get_real(c, vr_out, n_out, out):
                 failed()(h)
 
