@@ -71,8 +71,12 @@ def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, wire_
     elif spec.bitrate is not None:
         options.setdefault("bitrate", spec.bitrate)
     try:
-        bus = can.Bus(interface=spec.interface, channel=spec.channel,
-                      receive_own_messages=receive_own_messages, **options)
+        if spec.interface == "virtual":
+            from gateway.lean_virtual import LeanVirtualBus
+            bus = LeanVirtualBus(channel=spec.channel, receive_own_messages=receive_own_messages, **options)
+        else:
+            bus = can.Bus(interface=spec.interface, channel=spec.channel,
+                          receive_own_messages=receive_own_messages, **options)
         if spec.interface == "virtual" and spec.bitrate:
             from gateway.wire import WiredBus, wire_for
             bus = WiredBus(bus, wire_for(spec.channel, spec.bitrate, stuffing, wire_clock))
