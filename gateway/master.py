@@ -58,6 +58,7 @@ class MasterConfig:
     missed_limit: int = 3               # real time: consecutive cycles with a TPDO missing → stop
     bitrate: int = 1_000_000            # bit/s the configuration is checked against
     check_identity: bool = True         # device type and vendor/product against the EDS
+    peripherals: tuple[int, ...] = ()   # other nodes (a seam sensor): booted and started, not driven
 
     def __post_init__(self):
         if not self.nodes:
@@ -141,6 +142,8 @@ class Master:
         self._rpdo_cob = {n: RPDO_BASE[0] + n for n in self.config.nodes}
         self._sdo_rx: dict[int, list[bytes]] = {0x580 + n: [] for n in range(1, 128)}
         self._sdo: dict[int, SdoClient] = {}
+        self._listeners: dict[int, object] = {}
+        self.peripheral_boot: dict[int, bool] = {n: False for n in self.config.peripherals}
         self.t = 0.0                       # s: simulated time in lockstep (cycles × period), wall in real time
         self.cycles = 0
         self.stats = CycleStats()
@@ -207,7 +210,15 @@ class Master:
         if box is not None:
             box.append(bytes(msg.data))
             return
+        listener = self._listeners.get(cob)
+        if listener is not None:
+            listener(msg)
+            return
         node = cob & 0x7F
+        if cob & 0x780 == 0x700 and node in self.peripheral_boot:
+            if msg.data[:1] == b"\x00":
+                self.peripheral_boot[node] = True
+            return
         if cob & 0x780 == 0x700 and node in self.axes:
             self._heartbeat(self.axes[node], msg.data)
         elif cob & 0x780 == 0x080 and node in self.axes and cob != SYNC_COB_ID:
@@ -253,6 +264,10 @@ class Master:
         self.events.append((self._now(), text))
         self.log(text)
 
+    def listen(self, cob_id: int, fn) -> None:
+        """Hand every received frame with this COB-ID to ``fn(msg)`` (a peripheral's TPDOs, e.g. seam frames)."""
+        self._listeners[cob_id] = fn
+
     # ---- SDO ----------------------------------------------------------------------------------------------
     def sdo(self, node: int) -> SdoClient:
         """An SDO client to ``node`` (expedited, segmented and block) sharing the master's receive path."""
@@ -281,11 +296,17 @@ class Master:
         self._t0_wall = time.monotonic()
         for axis in self._order:
             axis.nmt_state = ""
+        for n in self.peripheral_boot:
+            self.peripheral_boot[n] = False
         self.nmt(nmt.RESET_NODE)
         end = time.monotonic() + self.config.boot_timeout
-        while time.monotonic() < end and any(a.nmt_state != "BOOT-UP" for a in self._order):
+
+        def waiting():
+            return [a.node for a in self._order if a.nmt_state != "BOOT-UP"] + \
+                [n for n, up in self.peripheral_boot.items() if not up]
+        while time.monotonic() < end and waiting():
             self._receive(0.01)
-        missing = [a.node for a in self._order if a.nmt_state != "BOOT-UP"]
+        missing = waiting()
         if missing:
             names = ", ".join(str(n) for n in missing)
             raise MasterError(f"no boot-up from node{'s' if len(missing) > 1 else ''} {names} within "
