@@ -369,3 +369,86 @@ def test_program_checked_against_the_robot():
     with pytest.raises(ProgramError, match=rf"^t\.yaml:{first}: MOVJ: J5 = 120\.0° is outside its range "
                                            r"-135\.0°\.\.90\.0°$"):
         MotionRunner(ROBOT, program, DT)
+
+
+def test_joint_limits_slow_the_path_instead_of_clipping_joints():
+    qm = np.radians([0, 10, -20, 30, 12, 0])
+    mid = KIN.fk(qm)
+    lo = robots.Pose(np.asarray(mid.p) - [0, 0, 0.1], mid.R)
+    hi = robots.Pose(np.asarray(mid.p) + [0, 0, 0.1], mid.R)
+    body = f"  - MOVJ: {{pose: {pose_yaml(lo)}}}\n  - MOVL: {{pose: {pose_yaml(hi)}, speed: 250}}\n"
+    program, first = make(body)
+    runner, cmds = run(program, q0=qm)
+    assert cmds[-1].stop_reason is None
+    rec = next(m for m in runner.moves if m.line == first + 1)
+    assert rec.binding.startswith("J")                       # a joint, not the travel speed, set the pace
+    seg = [c for c in cmds if c.line == first + 1]
+    assert len(seg) * DT > time_optimal(0.2, 0.25, A, J)        # slower than the Cartesian limits allow
+    Q = np.array([c.q for c in seg])
+    qd, qdd = np.diff(Q, axis=0) / DT, np.diff(Q, 2, axis=0) / DT ** 2
+    qddd = np.diff(Q[::5], 3, axis=0) / (5 * DT) ** 3
+    assert np.all(np.abs(qd) <= ROBOT.v_max) and np.all(np.abs(qdd) <= ROBOT.a_max)
+    assert np.all(np.abs(qddd) <= ROBOT.j_max)
+    P = fk_positions(seg)
+    assert np.max(dist_to_segment(P, np.asarray(lo.p), np.asarray(hi.p))) <= 1e-6
+
+
+def test_planning_can_be_spread_over_cycles():
+    program, first = make(WELD)
+    _, plain = run(program)
+    runner = MotionRunner(ROBOT, program, DT, RunnerOptions(plan_steps_per_cycle=3))
+    kin = runner._kins[None]
+    calls = []
+    counted = type("Counted", (), {"ik": lambda self, pose, q: (calls.append(1), kin.ik(pose, q))[1],
+                                   "__getattr__": lambda self, name: getattr(kin, name)})()
+    runner._kins[None] = counted
+    runner.start(ROBOT.q_home)
+    cmds, per_step = [], []
+    while not (cmds and cmds[-1].done):
+        n0 = len(calls)
+        cmds.append(runner.step())
+        per_step.append(len(calls) - n0)
+    assert cmds[-1].stop_reason is None
+    assert max(per_step) <= 3 + 2            # the plan's share plus the cycle's own IK
+    waiting = [c for c in cmds if c.segment == "planning"]
+    assert len(waiting) > 40 and all(np.all(c.qd == 0) for c in waiting)
+    # the same motion, only later: the weld line's commands are those of the unbounded run
+    a = [c.q for c in plain if c.line == first + 2 and c.segment == "line"]
+    b = [c.q for c in cmds if c.line == first + 2 and c.segment == "line"]
+    assert len(a) == len(b) and np.allclose(a, b, atol=1e-12)
+
+
+def _drift(speed, direction):
+    """A correction that starts moving at `speed` (m/s) 20 mm into the weld and keeps going."""
+    t0 = []
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+
+    def correction(t, prev):
+        if prev.kind == "MOVL" and prev.arc_on and prev.s > 0.02:
+            t0.append(t)
+            return speed * (t - t0[0]) * d, speed * d
+        return np.zeros(3), np.zeros(3)
+    return correction
+
+
+def test_correction_driving_into_a_singularity_ends_in_a_joint_brake():
+    program, first = make(WELD)
+    runner, cmds = run(program, correction=_drift(0.3, [1, 0, 0]))
+    reason = cmds[-1].stop_reason
+    assert reason.startswith(f"MOVL line {first + 2} at ") and " speed " in reason and " over its limit " in reason
+    assert any(e.text.startswith("braking in joint space: ") for e in runner.events)
+    k = next(i for i, c in enumerate(cmds) if c.stopping)
+    _check_stop_at_rest_within_limits(cmds, k)
+
+
+def test_optional_acceleration_check_stops_at_the_first_violation():
+    program, first = make(WELD)
+    runner, cmds = run(program, RunnerOptions(accel_check=1.0), correction=_drift(0.2, [0, -1, 0]))
+    reason = cmds[-1].stop_reason
+    assert reason.startswith(f"MOVL line {first + 2} at 20.0 mm: J") and " acceleration " in reason
+    assert " over 1 × its limit " in reason
+    Q = np.array([c.q for c in cmds])
+    qdd = np.diff(np.vstack([ROBOT.q_home, ROBOT.q_home, Q]), 2, axis=0) / DT ** 2
+    assert np.all(np.abs(qdd) <= ROBOT.a_max * (1 + 1e-6))      # never commanded beyond the joint limits
+    k = next(i for i, c in enumerate(cmds) if c.stopping)
+    _check_stop_at_rest_within_limits(cmds, k)

@@ -18,7 +18,7 @@ from .limits import Constraint, LimitsError, path_limits
 from .path_profile import PathChain, Report, Segment
 from .paths import ArcPath, BlendPath, LinePath, PathError, SubPath
 from .program import CartesianLimits, MovC, MovL
-from .time_scaling import PathRefused, ScanOptions, scan_path
+from .time_scaling import PathRefused, ScanOptions, run_steps, scan_path_steps
 
 _BLEND_SHARE = 0.45          # a blend takes at most this share of each line it joins
 _REVERSAL_COS = math.cos(math.radians(170.0))
@@ -87,6 +87,12 @@ def plan_chain(moves: list, p_start, R_start, q_start, kin, robot, cart: Cartesi
     """Plan moves[0], blended into the following ones while their zones allow; may use a prefix only.
 
     Raises ChainRefused(position, reason) for the first move that cannot be run."""
+    return run_steps(plan_chain_steps(moves, p_start, R_start, q_start, kin, robot, cart, scan_options))
+
+
+def plan_chain_steps(moves: list, p_start, R_start, q_start, kin, robot, cart: CartesianLimits,
+                     scan_options: ScanOptions = ScanOptions()):
+    """plan_chain as a generator yielding once per IK sample; returns the ChainPlan."""
     paths, notices = [], []
     p0, R0 = np.asarray(p_start, float), np.asarray(R_start, float)
     for k, mv in enumerate(moves):
@@ -131,7 +137,7 @@ def plan_chain(moves: list, p_start, R_start, q_start, kin, robot, cart: Cartesi
         a, b = d[k], path.S - d[k + 1]
         piece = path if (a == 0.0 and d[k + 1] == 0.0) else SubPath(path, a, b)
         try:
-            scan = scan_path(kin, piece, q, robot, scan_options)
+            scan = yield from scan_path_steps(kin, piece, q, robot, scan_options)
             limits, binding = _segment_limits(piece, mv.speed, cart, scan, what)
         except PathRefused as e:
             raise ChainRefused(k, e) from None
@@ -141,7 +147,7 @@ def plan_chain(moves: list, p_start, R_start, q_start, kin, robot, cart: Cartesi
         if k + 1 < used:
             blend, dk = _corner(paths[k], paths[k + 1], d[k + 1])
             try:
-                scan = scan_path(kin, blend, q, robot, scan_options)
+                scan = yield from scan_path_steps(kin, blend, q, robot, scan_options)
                 speed = min(mv.speed, moves[k + 1].speed)
                 limits, _ = _segment_limits(blend, speed, cart, scan, what + " (blend)")
             except PathRefused as e:

@@ -29,7 +29,7 @@ import ruckig
 import robots
 
 from . import so3
-from .cartesian_plan import ChainMove, ChainRefused, plan_chain
+from .cartesian_plan import ChainMove, ChainRefused, plan_chain_steps
 from .joint_motion import JointMotion, brake_joints
 from .limits import PathLimits
 from .path_profile import PathMotion
@@ -52,7 +52,13 @@ class RunnerOptions:
                                     # or "scaled" (spread over x, y, z by the direction cosines)
     scan: ScanOptions = ScanOptions()
     speed_tolerance: float = 1e-6   # relative slack of the per-cycle joint speed check (rounding only)
+    accel_check: Optional[float] = None   # also stop when the joint acceleration the commands imply,
+                                    # (q − 2·q₁ + q₂)/Δt², exceeds this multiple of the joint limits (off: None;
+                                    # the plan keeps within the limits, only corrections can push beyond)
     correction_share: float = 0.25  # share of the linear limits a correction may use while it is brought to rest
+    plan_steps_per_cycle: Optional[int] = None   # IK samples of move planning per cycle; None: plan in one
+                                    # step. Real time: bound it (a sample costs ~0.25 ms), the robot waits at
+                                    # rest while the next move is planned
 
     def __post_init__(self):
         if self.sync not in SYNC_MODES:
@@ -72,7 +78,7 @@ class CycleCommand:
     move: Optional[int]         # index into program.instructions of the current move/dwell, None when idle
     kind: str                   # "MOVJ", "MOVL", "MOVC", "DWELL" or "" (idle, done)
     line: Optional[int]         # program line of that instruction
-    segment: str                # "line", "arc", "blend", "joint", "" (what the TCP is on)
+    segment: str                # "line", "arc", "blend", "joint", "planning" (at rest), "" (dwell, idle)
     s: float                    # m along the current MOVL/MOVC (its own length); nan otherwise
     path_distance: float        # m of nominal path travelled since start() by Cartesian moves
     arc_on: bool
@@ -198,6 +204,14 @@ class _JointExec:
         return self.motion.set_override(k, t)
 
 
+class _Planning:
+    """A chain of Cartesian moves being planned (the robot waits at rest meanwhile)."""
+
+    def __init__(self, moves, p0, R0, tracked, phase):
+        self.moves, self.p0, self.R0, self.tracked, self.phase = moves, p0, R0, tracked, phase
+        self.gen = None
+
+
 class _DwellExec:
     cartesian = False
     segment = ""
@@ -255,6 +269,7 @@ class MotionRunner:
         self._started = True
         self._k = 0
         self._q = q
+        self._q_hist = (q, q)        # the two commands before the last, for the state a brake starts from
         self._qd = np.zeros(self.robot.n)
         self._qdd = np.zeros(self.robot.n)
         self._tool = self.program.tool.name if self.program.tool is not None else None
@@ -280,6 +295,7 @@ class MotionRunner:
         self._joint_brake = None
         self._corr_brake = None
         self._pending_path_stop = False
+        self._planning: Optional[_Planning] = None
         self._line_ref = None
         self._reason: Optional[str] = None
         self._done = False
@@ -329,12 +345,20 @@ class MotionRunner:
             return self._emergency(t, reason)
 
     def _cycle(self, t_prev, t, correction):
-        if self._exec is None or (not self._stopping and self._exec.finished(t_prev)):
+        if self._planning is None and (self._exec is None or (not self._stopping and self._exec.finished(t_prev))):
             if self._exec is not None:
                 self._finish_exec(t_prev)
             if self._stop_request is not None and not self._stopping:
                 return self._finish(t, self._stop_request)
             self._next(t_prev)
+            if self._done:
+                return self._hold(t)
+        if self._planning is not None:
+            if self._stop_request is not None:
+                self._planning = None
+                return self._finish(t, self._stop_request)
+            if not self._continue_planning(t_prev):
+                return self._emit_hold(t, "planning")
             if self._done:
                 return self._hold(t)
         if self._override_pending is not None:
@@ -353,7 +377,7 @@ class MotionRunner:
         if isinstance(self._exec, _DwellExec):
             if self._stopping:
                 return self._finish(t, self._reason)
-            return self._emit_hold(t)
+            return self._emit_hold(t, "")
         if self._exec.cartesian:
             return self._cartesian_cycle(t_prev, t, correction)
         return self._joint_cycle(t_prev, t)
@@ -421,6 +445,7 @@ class MotionRunner:
         return True
 
     def _start_cartesian(self, t0):
+        """Begin planning the chain of Cartesian moves at the program pointer (the robot is at rest)."""
         prog = self.program
         ins_list = prog.instructions
         first = self._pc
@@ -440,45 +465,74 @@ class MotionRunner:
         if phase and len(moves) > 1:
             self._event(t0, f"zone of line {ins_list[first].line} not used: phase mode does not blend",
                         ins_list[first].line)
-        if phase:
             moves = moves[:1]
-        cart = prog.defaults.cartesian
-        q_start = self._q
+        self._slot = first
+        self._planning = _Planning(moves, p0, R0, tracked, phase)
+        self._planning.gen = self._plan_steps(self._planning)
+
+    def _plan_steps(self, pl):
+        return plan_chain_steps(pl.moves, pl.p0, pl.R0, self._q, self._kin, self.robot,
+                                self.program.defaults.cartesian, self.options.scan)
+
+    def _continue_planning(self, t0) -> bool:
+        """Advance the plan by up to options.plan_steps_per_cycle IK samples; True once it is settled
+        (motion installed, move converted, or program refused)."""
+        pl = self._planning
+        budget = self.options.plan_steps_per_cycle
+        n = 0
         while True:
             try:
-                plan = plan_chain(moves, p0, R0, q_start, self._kin, self.robot, cart, self.options.scan)
-                break
+                next(pl.gen)
+            except StopIteration as done:
+                self._planning = None
+                self._install_chain(done.value, pl, t0)
+                return True
             except ChainRefused as e:
-                ins = moves[e.position].instruction
-                if e.position > 0:
-                    prev = moves[e.position - 1].instruction
-                    self._event(t0, f"zone of line {prev.line} not used: {ins.kind} line {ins.line}: {e}", prev.line)
-                    moves = moves[:e.position]
+                if self._chain_refused(e, pl, t0):
+                    pl.gen = self._plan_steps(pl)      # re-plan a shorter chain
                     continue
-                policy = ins.on_singularity or prog.defaults.on_singularity
-                if e.singular and policy == "movj":
-                    if tracked:
-                        self._finish(t0, f"{ins.kind} line {ins.line}: {e}; on_singularity: movj is not possible "
-                                         "with the arc on")
-                        return
-                    try:
-                        q_target = self._kin.ik(robots.Pose(ins.pose.p, ins.pose.R), self._q)
-                    except robots.IKError as err:
-                        self._finish(t0, f"{ins.kind} line {ins.line}: target unreachable: {err}")
-                        return
-                    self._event(t0, f"{ins.kind} line {ins.line} runs as MOVJ: {e}", ins.line)
-                    self._start_movj(MovJ(line=ins.line), moves[0].index, t0, target_q=q_target)
-                    self._record.sync = "joint (on_singularity)"
-                    self._pc = moves[0].index + 1
-                    return
-                self._finish(t0, f"{ins.kind} line {ins.line}: {e}")
-                return
+                self._planning = None
+                return True
+            n += 1
+            if budget is not None and n >= budget:
+                return False
+
+    def _chain_refused(self, e: ChainRefused, pl, t0) -> bool:
+        """Handle a refused chain; True if a shorter chain is to be planned instead."""
+        prog = self.program
+        ins = pl.moves[e.position].instruction
+        if e.position > 0:
+            prev = pl.moves[e.position - 1].instruction
+            self._event(t0, f"zone of line {prev.line} not used: {ins.kind} line {ins.line}: {e}", prev.line)
+            pl.moves = pl.moves[:e.position]
+            return True
+        policy = ins.on_singularity or prog.defaults.on_singularity
+        if e.singular and policy == "movj":
+            if pl.tracked:
+                self._finish(t0, f"{ins.kind} line {ins.line}: {e}; on_singularity: movj is not possible "
+                                 "with the arc on")
+                return False
+            try:
+                q_target = self._kin.ik(robots.Pose(ins.pose.p, ins.pose.R), self._q)
+            except robots.IKError as err:
+                self._finish(t0, f"{ins.kind} line {ins.line}: target unreachable: {err}")
+                return False
+            self._event(t0, f"{ins.kind} line {ins.line} runs as MOVJ: {e}", ins.line)
+            self._start_movj(MovJ(line=ins.line), pl.moves[0].index, t0, target_q=q_target)
+            self._record.sync = "joint (on_singularity)"
+            self._pc = pl.moves[0].index + 1
+            return False
+        self._finish(t0, f"{ins.kind} line {ins.line}: {e}")
+        return False
+
+    def _install_chain(self, plan, pl, t0):
+        cart = self.program.defaults.cartesian
+        moves, p0, R0 = pl.moves, pl.p0, pl.R0
         for text in plan.notices:
             self._event(t0, text)
         self._plan = plan
         self._chain_moves = moves
-        self._chain_p0 = (p0, R0)
-        if phase:
+        if pl.phase:
             mv = moves[0]
             lim = plan.chain.segments[0].limits
             if plan.moves[0].path.unit != "m":
@@ -488,12 +542,12 @@ class MotionRunner:
             self._exec = _PhaseExec(mv, p0, R0, v, a, j, t0, self._override)
         else:
             self._exec = _PathExec(plan, moves, t0, self._override)
-        self._exec_index = first
+        self._exec_index = moves[0].index
         self._slot = None
         self._u_prev = 0.0
         self._pc = moves[-1].index + 1
         self._open_slot(0, t0)
-        if phase:
+        if pl.phase:
             self._phase_checked(t0, self._exec.motion.checks[0])
 
     def _phase_checked(self, t, check: PhaseCheck):
@@ -636,6 +690,14 @@ class MotionRunner:
         if over[j] > 1.0 + self.options.speed_tolerance:
             return (f"J{j + 1} speed {math.degrees(speed[j]):.1f}°/s over its limit "
                     f"{math.degrees(robot.v_max[j]):.1f}°/s")
+        factor = self.options.accel_check
+        if factor is not None:
+            acc = np.abs(q - 2.0 * self._q + self._q_hist[0]) / self.cycle ** 2
+            over = acc / robot.a_max
+            j = int(np.argmax(over))
+            if over[j] > factor * (1.0 + self.options.speed_tolerance):
+                return (f"J{j + 1} acceleration {math.degrees(acc[j]):.0f}°/s² over {factor:g} × its limit "
+                        f"{math.degrees(robot.a_max[j]):.0f}°/s²")
         return None
 
     # --- joint cycle ------------------------------------------------------------------------------------
@@ -684,8 +746,19 @@ class MotionRunner:
         return self._start_joint_brake(t_prev, t, reason)
 
     def _start_joint_brake(self, t_prev, t, reason):
+        """Brake every joint to rest from the state the last commands imply (positions are what the
+        drives follow; the feed-forward acceleration can be meaningless near a singularity)."""
         self._event(t_prev, f"braking in joint space: {reason}")
-        self._joint_brake = brake_joints(self._q, self._qd, self._qdd, self.robot.a_max, self.robot.j_max, t_prev)
+        robot = self.robot
+        q1, q2 = self._q_hist
+        qd = np.clip((self._q - q1) / self.cycle, -robot.v_max, robot.v_max)
+        qdd = np.clip((self._q - 2.0 * q1 + q2) / self.cycle ** 2, -robot.a_max, robot.a_max)
+        # an acceleration that still pushes the speed up may only take it to the velocity limit
+        headroom = np.sqrt(2.0 * robot.j_max * np.maximum(robot.v_max - np.abs(qd), 0.0))
+        rising = np.sign(qdd) == np.sign(qd)
+        qdd = np.where(rising, np.sign(qdd) * np.minimum(np.abs(qdd), headroom), qdd)
+        self._joint_brake = brake_joints(self._q, qd, qdd, robot.a_max, robot.j_max, t_prev)
+        self._brake_limit_reported = False
         self._stopping = True
         if self._reason is None:
             self._reason = reason
@@ -695,9 +768,15 @@ class MotionRunner:
         m = self._joint_brake
         q, qd, qdd = m.sample(t)
         if not self.robot.within_limits(q):
+            # no brake within the acceleration limits stops it in time: the command stays on the limit
             j = int(np.argmax(np.maximum(self.robot.q_min - q, q - self.robot.q_max)))
-            self._event(t, f"J{j + 1} reaches its limit while braking")
+            if not self._brake_limit_reported:
+                self._event(t, f"J{j + 1} reaches its range limit while braking; its command is held there")
+                self._brake_limit_reported = True
+            outside = (q < self.robot.q_min) | (q > self.robot.q_max)
             q = np.clip(q, self.robot.q_min, self.robot.q_max)
+            qd = np.where(outside, 0.0, qd)
+            qdd = np.where(outside, 0.0, qdd)
         pose = self._kin.fk(q)
         tw = self._kin.jacobian(q) @ qd
         self._commit(q, qd, qdd, np.array(pose.p), np.array(pose.R), tw[:3], tw[3:])
@@ -738,6 +817,7 @@ class MotionRunner:
 
     # --- outputs ----------------------------------------------------------------------------------------
     def _commit(self, q, qd, qdd, p, R, v, w):
+        self._q_hist = (self._q, self._q_hist[0])
         self._q, self._qd, self._qdd = q, qd, qdd
         self._p, self._R, self._v, self._w = p, R, v, w
 
@@ -758,12 +838,12 @@ class MotionRunner:
             schedule=self._arc, correction=np.array(correction), stopping=self._stopping, done=False,
             stop_reason=None)
 
-    def _emit_hold(self, t):
+    def _emit_hold(self, t, segment: str):
         self._qd = np.zeros(self.robot.n)
         self._qdd = np.zeros(self.robot.n)
         self._v = np.zeros(3)
         self._w = np.zeros(3)
-        return self._command(t, "", math.nan, np.zeros(3))
+        return self._command(t, segment, math.nan, self._c)
 
     def _finish(self, t, reason, segment="", s=math.nan, correction=None):
         if self._exec is not None:

@@ -57,6 +57,21 @@ def format_s(s: float, unit: str) -> str:
 
 def scan_path(kin, path, q_start, robot, options: ScanOptions = ScanOptions()) -> PathScan:
     """Sample `path` (pose = (point, rotation) in the robot base frame), IK from q_start; PathRefused."""
+    return run_steps(scan_path_steps(kin, path, q_start, robot, options))
+
+
+def run_steps(gen):
+    """Run a planning generator to its end and return its result."""
+    while True:
+        try:
+            next(gen)
+        except StopIteration as done:
+            return done.value
+
+
+def scan_path_steps(kin, path, q_start, robot, options: ScanOptions = ScanOptions()):
+    """scan_path as a generator that yields once per IK sample (so a caller can spread it over cycles);
+    its return value is the PathScan."""
     step = options.step_m if path.unit == "m" else options.step_rad
     n_samples = int(min(max(math.ceil(path.S / step), 16), options.max_samples)) + 1
     ss = np.linspace(0.0, path.S, n_samples)
@@ -74,7 +89,9 @@ def scan_path(kin, path, q_start, robot, options: ScanOptions = ScanOptions()) -
             raise PathRefused(f"IK fails at {format_s(s, path.unit)} of {total}: {e}") from None
 
     solve(path.S, q_prev)        # an unreachable target says so before anything along the way does
+    yield
     for i, s in enumerate(ss):
+        yield
         q = solve(s, q_prev)
         if i > 0 and np.max(np.abs(q - q_prev)) > options.jump:
             _check_continuity(solve, ss[i - 1], s, q_prev, q, options, path, robot, total)
