@@ -23,8 +23,8 @@ from pathlib import Path
 
 from drives import pdo as pdos
 from drives.od import (BOOLEAN, BYTES_TYPES, FLOAT_TYPES, INTEGER8, INTEGER16, INTEGER32, INTEGER64, REAL32,
-                       STRING_TYPES, UNICODE_STRING, UNSIGNED8, UNSIGNED16, UNSIGNED32, UNSIGNED64,
-                       VISIBLE_STRING, Entry, OdModel, key_text)
+                       STRING_TYPES, TYPE_NAMES, UNSIGNED8, UNSIGNED16, UNSIGNED32, UNSIGNED64, Entry, OdModel,
+                       key_text)
 
 INT_RANGES = {BOOLEAN: (0, 1), INTEGER8: (-2**7, 2**7 - 1), INTEGER16: (-2**15, 2**15 - 1),
               INTEGER32: (-2**31, 2**31 - 1), INTEGER64: (-2**63, 2**63 - 1), UNSIGNED8: (0, 2**8 - 1),
@@ -132,7 +132,6 @@ def parse_text(data_type: int, text: str, where: str):
 
 
 def _type_name(dt: int) -> str:
-    from drives.od import TYPE_NAMES
     return TYPE_NAMES.get(dt, f"0x{dt:04X}")
 
 
