@@ -385,8 +385,8 @@ def _write(ctx: _Context, args) -> int:
 
 
 def _dump_entries(od: OdModel, everything: bool):
-    """Readable entries in index order; without ``everything``, the const sub-index counts of records and
-    arrays are left out, and so are the entries after the count where sub 0 is one (error history, PDO maps)."""
+    """Readable entries; without ``everything``, not the const sub-index counts of records and arrays (the
+    entries past a count in use, error history and PDO maps, are left out by _dump as it reads the count)."""
     for e in od:
         if not e.readable:
             continue
@@ -531,7 +531,7 @@ class _Loader:
             if same:
                 return self.skip(v, f"{e.access}: the node has this value")
         if v.key == (EMCY_COB_ID, 0) and not value & INVALID:
-            # a valid EMCY COB-ID changes only through an invalid one (CiA 301 §7.5.2.32)
+            # a valid EMCY COB-ID changes only through an invalid one (CiA 301, object 0x1014)
             try:
                 cur = self.ctx.read(self.ctx.od.entries[v.key])
             except SdoAbortedError:
