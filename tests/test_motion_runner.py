@@ -452,3 +452,37 @@ def test_optional_acceleration_check_stops_at_the_first_violation():
     assert np.all(np.abs(qdd) <= ROBOT.a_max * (1 + 1e-6))      # never commanded beyond the joint limits
     k = next(i for i, c in enumerate(cmds) if c.stopping)
     _check_stop_at_rest_within_limits(cmds, k)
+
+
+def test_tool_change_moves_the_tcp_the_program_names():
+    body = """\
+  - MOVJ: {pose: {xyz: [1100, -150, 450], rpy: [180, -25, 180]}}
+  - TOOL: long
+  - MOVL: {pose: {xyz: [1100, -150, 450], rpy: [180, -25, 180]}, speed: 50}
+  - MOVL: {pose: {xyz: [1150, -100, 450], rpy: [180, -25, 180]}, speed: 50}
+"""
+    text = (HEAD % "" ).replace("instructions:\n", "tools:\n  a: {xyz: [56.2, 0, 389.0], rpy: [0, 22, 0]}\n"
+                                 "  long: {xyz: [56.2, 0, 489.0], rpy: [0, 22, 0]}\ntool: a\ninstructions:\n")
+    program = parse_program(text + body, "t.yaml")
+    runner, cmds = run(program)
+    assert cmds[-1].stop_reason is None
+    long_kin = ROBOT.with_tool(robots.Pose.from_xyz_rpy([0.0562, 0, 0.489], np.radians([0, 22, 0]))).kinematics()
+    # after the change the same joints put the longer tool's TCP 100 mm further along the torch: the
+    # first MOVL goes back to the programmed point with the new TCP, the second on from there
+    ends = [c for c in cmds if c.kind == "MOVL"]
+    assert np.allclose(long_kin.fk(ends[-1].q).p, [1.15, -0.10, 0.45], atol=1e-9)
+    assert np.allclose(ends[-1].pose.p, [1.15, -0.10, 0.45], atol=1e-9)
+    first_movl = [c for c in cmds if c.kind == "MOVL" and c.line == ends[0].line]
+    assert np.allclose(long_kin.fk(first_movl[-1].q).p, [1.10, -0.15, 0.45], atol=1e-9)
+    assert np.linalg.norm(KIN.fk(first_movl[-1].q).p - [1.10, -0.15, 0.45]) > 0.09
+
+
+def test_movl_to_where_the_tcp_is_does_nothing():
+    body = """\
+  - MOVJ: {pose: {xyz: [1100, -150, 450], rpy: [180, -25, 180]}}
+  - MOVL: {pose: {xyz: [1100, -150, 450], rpy: [180, -25, 180]}, speed: 50}
+"""
+    program, first = make(body)
+    runner, cmds = run(program)
+    assert cmds[-1].stop_reason is None and not any(c.kind == "MOVL" for c in cmds)
+    assert [e.text for e in runner.events] == [f"MOVL line {first + 1}: already at its target"]

@@ -15,7 +15,15 @@ stop (brake along the path, or in joint space where the path cannot be held), th
 Moves are planned when they start, from the last command (so a move starts where the robot is): a
 move that receives corrections (arc on) starts where the previous nominal path ended and keeps the
 correction; any other move starts from the commanded pose, which takes a correction left over into its
-straight line to the target.
+straight line to the target. Planning samples the path with IK (~0.25 ms a sample); by default it is
+done within the cycle a move starts in, RunnerOptions(plan_steps_per_cycle=N) spreads it over cycles
+while the robot waits at rest (segment "planning") for a bounded step() in real time.
+
+correction (tracking): (offset (3,) m, velocity (3,) m/s) in the world, applied during MOVL/MOVC with
+the arc on and ignored otherwise; the velocity is fed forward. Tracking should bring its velocity to
+zero by the end of a seam: the offset is held across the following moves of the seam.
+
+Phase mode (RunnerOptions(sync="phase")) applies to MOVL only; MOVC and blends stay on the path profile.
 """
 from __future__ import annotations
 
@@ -416,8 +424,9 @@ class MotionRunner:
                     self._pc += 1
                 return
             else:
-                self._start_cartesian(t0)
-                return
+                if self._start_cartesian(t0):
+                    return
+                self._pc += 1      # nothing to do: already at the target
         self._finish(t0, None)
 
     def _joint_limits_for(self, ins: MovJ):
@@ -444,8 +453,9 @@ class MotionRunner:
         rec.sync = "joint"
         return True
 
-    def _start_cartesian(self, t0):
-        """Begin planning the chain of Cartesian moves at the program pointer (the robot is at rest)."""
+    def _start_cartesian(self, t0) -> bool:
+        """Begin planning the chain of Cartesian moves at the program pointer (the robot is at rest);
+        False for a MOVL to where the TCP already is."""
         prog = self.program
         ins_list = prog.instructions
         first = self._pc
@@ -459,6 +469,11 @@ class MotionRunner:
         else:
             p0, R0 = self._p.copy(), self._R.copy()
             self._fold_correction()
+        head = ins_list[first]
+        if isinstance(head, MovL) and np.linalg.norm(head.pose.p - p0) < 1e-9 and \
+                so3.angle_between(R0, head.pose.R) < 1e-9:
+            self._event(t0, f"MOVL line {head.line}: already at its target", head.line)
+            return False
         moves = [ChainMove(i, ins_list[i], np.asarray(ins_list[i].pose.p, float), np.asarray(ins_list[i].pose.R, float),
                            ins_list[i].speed * self._speed) for i in indices]
         phase = self.options.sync == "phase" and isinstance(ins_list[first], MovL)
@@ -469,6 +484,7 @@ class MotionRunner:
         self._slot = first
         self._planning = _Planning(moves, p0, R0, tracked, phase)
         self._planning.gen = self._plan_steps(self._planning)
+        return True
 
     def _plan_steps(self, pl):
         return plan_chain_steps(pl.moves, pl.p0, pl.R0, self._q, self._kin, self.robot,
