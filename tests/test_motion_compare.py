@@ -19,7 +19,8 @@ def test_comparison_rows_are_reproducible_and_consistent():
             assert r.phase_deviation_um < 1e-3
         if not r.replan_phase_fallback:
             assert r.replan_phase_deviation_um < 1e-3
-        # the path mode's time cannot beat the 1-DoF time-optimal profile at its own limits
+        # the path mode keeps the travel speed, so it cannot be quicker than length / speed
+        assert r.path_max_speed_mm_s <= r.speed_mm_s * (1 + 1e-6)
         assert r.path_duration > r.length_mm * 1e-3 / r.speed_mm_s
     s = summarize(rows)
     assert s["moves"] == 3

@@ -41,6 +41,8 @@ class SyncComparison:
     replan_path_deviation_um: float    # the same move with the override dropped to 50 % at 40 %
     replan_phase_deviation_um: float
     replan_phase_fallback: bool
+    path_max_speed_mm_s: float   # largest sampled TCP speed: the box limits of phase mode let a
+    phase_max_speed_mm_s: float  # diagonal line run faster than its travel speed
 
 
 def _deviation(points, p0, p1) -> float:
@@ -48,6 +50,10 @@ def _deviation(points, p0, p1) -> float:
     r = points - p0
     along = (r @ d) / float(d @ d)
     return float(np.max(np.linalg.norm(r - np.outer(along, d), axis=1)))
+
+
+def _max_speed(points, cycle) -> float:
+    return float(np.max(np.linalg.norm(np.diff(points, axis=0), axis=1))) / cycle if len(points) > 1 else 0.0
 
 
 def _run_path(plan, cycle, replan_at):
@@ -128,7 +134,8 @@ def compare_sync_modes(robot, n_moves: int, seed: int, limits: CartesianLimits =
             phase_fallback=not checks[0].phase,
             replan_path_deviation_um=_deviation(rp_pts, p0, p1) * 1e6,
             replan_phase_deviation_um=_deviation(rq_pts, p0, p1) * 1e6,
-            replan_phase_fallback=not all(c.phase for c in rchecks)))
+            replan_phase_fallback=not all(c.phase for c in rchecks),
+            path_max_speed_mm_s=_max_speed(pts, cycle) * 1e3, phase_max_speed_mm_s=_max_speed(ppts, cycle) * 1e3))
     return rows
 
 
@@ -143,6 +150,7 @@ def summarize(rows) -> dict:
         "max_phase_deviation_um": max((r.phase_deviation_um for r in rows), default=0.0),
         "max_replan_path_deviation_um": max((r.replan_path_deviation_um for r in rows), default=0.0),
         "max_replan_phase_deviation_um": max((r.replan_phase_deviation_um for r in rows), default=0.0),
+        "max_phase_over_travel_speed": max((r.phase_max_speed_mm_s / r.speed_mm_s for r in rows), default=math.nan),
         "mean_phase_over_path_duration": float(np.mean([r.phase_duration / r.path_duration for r in rows]))
         if n else math.nan,
     }
