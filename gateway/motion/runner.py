@@ -43,7 +43,7 @@ from .limits import PathLimits
 from .path_profile import PathMotion
 from .phase_sync import PhaseCheck, PhaseMotion, phase_limits
 from .program import (
-    ArcOff, ArcOn, CARTESIAN_MOVES, Dwell, MovC, MovJ, MovL, Program, ProgramError, SpeedOverride, ToolChange,
+    ArcOff, ArcOn, CARTESIAN_MOVES, Dwell, MovJ, MovL, Program, ProgramError, SpeedOverride, ToolChange,
     WeldSchedule,
 )
 from .time_scaling import ScanOptions
@@ -295,7 +295,6 @@ class MotionRunner:
         self._override_pending = None
         self._arc: Optional[WeldSchedule] = None
         self._exec = None
-        self._exec_index = None         # program index of the first move of the active exec
         self._slot = None
         self._record: Optional[MoveRecord] = None
         self._stop_request: Optional[str] = None
@@ -414,7 +413,6 @@ class MotionRunner:
                 self._pc += 1
             elif isinstance(ins, Dwell):
                 self._exec = _DwellExec(t0 + ins.duration)
-                self._exec_index = self._pc
                 self._slot = self._pc
                 self._open_record(self._pc, t0)
                 self._pc += 1
@@ -447,7 +445,6 @@ class MotionRunner:
         motion = JointMotion(self._q, target_q, self._joint_limits_for(ins), self.robot.a_max, self.robot.j_max,
                              t0, self._override, self.robot.q_min, self.robot.q_max)
         self._exec = _JointExec(motion)
-        self._exec_index = index
         self._slot = index
         rec = self._open_record(index, t0)
         rec.sync = "joint"
@@ -558,7 +555,6 @@ class MotionRunner:
             self._exec = _PhaseExec(mv, p0, R0, v, a, j, t0, self._override)
         else:
             self._exec = _PathExec(plan, moves, t0, self._override)
-        self._exec_index = moves[0].index
         self._slot = None
         self._u_prev = 0.0
         self._pc = moves[-1].index + 1
