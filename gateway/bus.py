@@ -83,4 +83,16 @@ def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, wire_
         return bus
     except (can.CanError, OSError, ImportError, ValueError, NotImplementedError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise BusSpecError(f"bus {spec}: cannot open: {reason}") from exc
+        raise BusSpecError(f"bus {spec}: cannot open: {reason}{_hint(spec, exc)}") from exc
+
+
+def _hint(spec: BusSpec, exc: Exception) -> str:
+    import errno
+    code = getattr(exc, "errno", None) or getattr(exc.__cause__, "errno", None)
+    if spec.interface == "socketcan":
+        if code == errno.EAFNOSUPPORT:
+            return " (this kernel has no SocketCAN: run inside the VM, python tools/vcan_vm.py -- hil ...)"
+        if code == errno.ENODEV:
+            return (f" (no interface {spec.channel}: sudo ip link add dev {spec.channel} type vcan && "
+                    f"sudo ip link set up {spec.channel})")
+    return ""

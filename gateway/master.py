@@ -198,6 +198,14 @@ class Master:
             self._dispatch(msg)
         return msg
 
+    def _drain(self) -> None:
+        """Handle every frame already received, without pumping or waiting."""
+        recv, tap, dispatch = self.bus.recv, self.tap, self._dispatch
+        while (msg := recv(0.0)) is not None:
+            if tap is not None:
+                tap(msg, True)
+            dispatch(msg)
+
     def _dispatch(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
@@ -534,6 +542,10 @@ class Master:
             if cfg.realtime:
                 self._missed(late)
             return late
+        if self.pump is not None:
+            # the plant is in this process: one pump answers the SYNC; then take everything it sent
+            self.pump()
+            self._drain()
         while not all(a.seen for a in order):
             left = deadline_wall - time.monotonic()
             if left <= 0:
@@ -547,8 +559,7 @@ class Master:
             self.request_stop(f"no TPDO from node{'s' if len(missing) > 1 else ''} {names} within "
                               f"{cfg.tpdo_timeout:g} s of SYNC {self.cycles}")
         # anything else already waiting (heartbeats, EMCY) is handled now, not a cycle late
-        while self._receive(0.0) is not None:
-            pass
+        self._drain()
         return len(missing)
 
     def _missed(self, missing: int) -> None:

@@ -1,0 +1,273 @@
+"""Putting plant, controller and recorder on one bus: the main job behind `hil run`.
+
+One run: a weld program on a robot, the drives (in this process, cooperatively pumped in lockstep; in their own
+process on a real SocketCAN bus; or someone else's), the master streaming CSP set-points with model-based
+feed-forward, optionally a seam sensor on the bus and the tracker closing the loop, everything the master's side
+sent and received recorded into a run folder.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import robots as robots_pkg
+from gateway.bus import BusSpec
+from gateway.feedforward import FeedForward
+from gateway.master import Master, MasterConfig, MasterError
+from gateway.motion import DEMO_PROGRAM, load_program
+from gateway.protocol.cia402 import Mode
+
+
+class RigError(RuntimeError):
+    """A run that cannot start or go on; one line."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    program: Path = DEMO_PROGRAM
+    robot: str | None = None            # None: the program's robot
+    bag: Path | None = None             # seam recording; None: no sensor on the bus
+    bus: str = "virtual:rig0"
+    cycle: float = 1e-3
+    realtime: bool = False
+    out: Path | None = None             # run folder; None: runs/<program>-<time>
+    plant: str = "auto"                 # "auto": in-process on virtual, own process elsewhere; "none": external
+    tracking: str = "queue"             # "queue" | "naive" | "off"
+    sync: str = "path"                  # MotionRunner sync mode
+    feedforward: bool = True            # torque feed-forward and gear-deflection compensation
+    progress: bool = False
+    nodes: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
+    sensor: Path | None = None          # seam sensor description (default: the shipped one)
+    extra_cycles: int = 200             # cycles held at rest after the program (settling, last frames)
+    log: object = None                  # callable(text) for events
+
+
+@dataclass
+class RunResult:
+    folder: Path | None
+    stop_reason: str | None
+    cycles: int
+    sim_time: float
+    wall_time: float
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
+
+    @property
+    def ok(self) -> bool:
+        return self.stop_reason is None
+
+
+class Rig:
+    """One run. ``run()`` does it all; the pieces stay reachable for tests (``plant``, ``master``, ``runner``)."""
+
+    def __init__(self, options: RunOptions):
+        self.options = options
+        self.program = load_program(options.program)
+        name = options.robot or self.program.robot
+        self.robot = robots_pkg.load(name)
+        self.spec = BusSpec.parse(options.bus)
+        self.plant = None
+        self.plant_process: subprocess.Popen | None = None
+        self.master: Master | None = None
+        self.runner = None
+        self.recorder = None
+        self.tracker = None
+        self.sensor = None
+        self.log = options.log or (lambda text: None)
+        self.events: list[tuple[float, str]] = []
+
+    # ---- set-up -------------------------------------------------------------------------------------------
+    def _start_plant(self) -> None:
+        opt = self.options
+        mode = opt.plant
+        if mode == "auto":
+            mode = "inprocess" if self.spec.interface == "virtual" else "process"
+        if mode == "inprocess":
+            from drives.plant import Plant
+            self.plant = Plant(self.spec, opt.nodes, self.robot, threaded=opt.realtime).start()
+        elif mode == "process":
+            nodes = ",".join(str(n) for n in opt.nodes)
+            cmd = [sys.executable, "-m", "gateway.cli", "drives", "--bus", str(self.spec), "--nodes", nodes,
+                   "--robot", self.robot.name]
+            self.plant_process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            time.sleep(0.2)
+            if self.plant_process.poll() is not None:
+                err = (self.plant_process.stderr.read() or "").strip().splitlines()
+                raise RigError(f"the plant process ended at once: {err[-1] if err else 'no message'}")
+        elif mode != "none":
+            raise RigError(f"plant {opt.plant!r}: expected auto, inprocess, process or none")
+
+    def _stop_plant(self) -> None:
+        if self.plant is not None:
+            self.plant.close()
+            self.plant = None
+        if self.plant_process is not None:
+            self.plant_process.send_signal(signal.SIGINT)
+            try:
+                self.plant_process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.plant_process.kill()
+            self.plant_process = None
+
+    def _event(self, text: str) -> None:
+        t = self.master.t if self.master is not None else 0.0
+        self.events.append((t, text))
+        self.log(text)
+        if self.recorder is not None:
+            self.recorder.event(t, text)
+
+    # ---- the run ------------------------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        from gateway.motion import MotionRunner, RunnerOptions
+        opt = self.options
+        wall0 = time.perf_counter()
+        folder = None
+        stop_reason = "aborted before the run started"
+        try:
+            self.runner = MotionRunner(self.robot, self.program, opt.cycle, RunnerOptions(sync=opt.sync))
+            self._open_recorder()
+            self._start_plant()
+            cfg = MasterConfig(nodes=tuple(opt.nodes), cycle=opt.cycle, realtime=opt.realtime,
+                               mode=Mode.CYCLIC_SYNC_POSITION,
+                               bitrate=self.spec.bitrate or 1_000_000)
+            pump = self.plant.pump if self.plant is not None and not self.plant.threaded else None
+            tap = self.recorder.can_frame if self.recorder is not None else None
+            self.master = Master(self.spec if self.plant is None or self.plant._owns_bus else self.plant.bus,
+                                 cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
+            master = self.master
+            master.boot()
+            master.start()
+            master.enable()
+            stop_reason = self._loop()
+        except MasterError as exc:
+            stop_reason = str(exc)
+            self._event(f"stop: {stop_reason}")
+        finally:
+            wall = time.perf_counter() - wall0
+            sim = self.master.t if self.master is not None else 0.0
+            cycles = self.master.cycles if self.master is not None else 0
+            summary = self._summary(stop_reason, sim, wall)
+            if self.recorder is not None:
+                folder = self.recorder.close(summary)
+            if self.master is not None:
+                self.master.close()
+            self._stop_plant()
+        return RunResult(folder, summary.get("stop_reason"), cycles, sim, wall, summary)
+
+    def _open_recorder(self) -> None:
+        opt = self.options
+        if opt.out is None:
+            return
+        from gateway.record import RunRecorder
+        self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel)
+
+    def _loop(self) -> str | None:
+        opt = self.options
+        master, runner = self.master, self.runner
+        ff = FeedForward(self.robot, torque=opt.feedforward, deflection=opt.feedforward)
+        kin = self.robot.kinematics()
+        q_enc = master.feedback_positions
+        # the arm hangs in its gears: start from where the links are, not where the motors are
+        tau = ff.dyn.gravity(q_enc)
+        q0 = ff.link_estimate(q_enc, tau)
+        if self.plant is not None:
+            q0 = self.plant.q
+        runner.start(q0)
+        progress = _Progress(opt.progress)
+        rec = self.recorder
+        tail = 0
+        moves_seen = 0
+        while True:
+            correction = self.tracker.correction() if self.tracker is not None else None
+            cmd = runner.step(correction)
+            target, tau_ff = ff.compute(cmd.q, cmd.qd, cmd.qdd)
+            fb = master.cycle(target, tau_ff)
+            if master.stopping:
+                runner.stop(master.stop_reason)
+                master.finish_stop()
+                break
+            q_act = self.plant.q if self.plant is not None else ff.link_estimate(fb.position, fb.torque)
+            if rec is not None:
+                rec.cycle(_sample(fb, cmd, q_act, kin, self.plant, master))
+                while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
+                    rec.move(runner.moves[moves_seen])
+                    moves_seen += 1
+            progress.update(master.t)
+            if cmd.done:
+                tail += 1
+                if cmd.stop_reason is not None:
+                    self._event(f"stop: {cmd.stop_reason}")
+                    return cmd.stop_reason
+                if tail >= opt.extra_cycles:
+                    break
+        progress.close()
+        if rec is not None:
+            for move in runner.moves[moves_seen:]:
+                rec.move(move)
+        if master.stop_reason is not None:
+            return master.stop_reason
+        master.disable()
+        return None
+
+    def _summary(self, stop_reason, sim: float, wall: float) -> dict:
+        m = self.master
+        out = {"program": str(self.options.program), "robot": self.robot.name, "bus": str(self.spec),
+               "cycle": self.options.cycle, "realtime": self.options.realtime,
+               "stop_reason": stop_reason, "sim_time": sim, "wall_time": wall,
+               "realtime_factor": sim / wall if wall > 0 else None,
+               "events": [(t, text) for t, text in self.events]}
+        if m is not None:
+            out.update(cycles=m.cycles, late_frames=m.stats.late_frames, missed_cycles=m.stats.missed_cycles,
+                       bus_load_nominal=m.bus_load.load_nominal, bus_load_worst=m.bus_load.load_worst,
+                       bus_fits=m.bus_load.fits)
+            if m.stats.jitter:
+                j = np.abs(np.array(m.stats.jitter))
+                out["sync_jitter"] = {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)),
+                                      "max": float(j.max())}
+        return out
+
+
+def _sample(fb, cmd, q_act, kin, plant, master):
+    from gateway.record import CycleSample
+    return CycleSample(
+        t=fb.t, q_cmd=cmd.q, q_act=q_act, qd_act=plant.qd if plant is not None else fb.velocity,
+        tau_act=fb.torque, statusword=fb.statusword, mode=[8] * len(fb.statusword),
+        following_error=cmd.q - q_act, tcp_cmd=cmd.pose, tcp_act=kin.fk(q_act), correction=cmd.correction,
+        move=cmd.move, kind=cmd.kind, path_distance=cmd.path_distance, arc_on=cmd.arc_on, late=fb.late,
+        compute=master.stats.cycle_compute[-1] if master.stats.cycle_compute else 0.0)
+
+
+class _Progress:
+    """A tqdm bar over simulated time with the real-time factor, when asked for."""
+
+    def __init__(self, enabled: bool):
+        self.bar = None
+        self.wall0 = time.perf_counter()
+        self.last = 0.0
+        if enabled:
+            from tqdm import tqdm
+            self.bar = tqdm(unit="s sim", bar_format="{desc} {n:.1f} s simulated [{elapsed}, {postfix}]",
+                            file=sys.stderr)
+
+    def update(self, t: float) -> None:
+        if self.bar is None or t - self.last < 0.25:
+            return
+        self.bar.update(t - self.last)
+        self.last = t
+        wall = time.perf_counter() - self.wall0
+        self.bar.set_postfix_str(f"{t / wall:.1f}× real time" if wall > 0 else "")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
