@@ -17,9 +17,15 @@ from fmu.tuning import gains_for, total_inertia
 
 TWO_PI = 2.0 * math.pi
 
-# Factory tuning: velocity-loop crossover per joint class, Hz, chosen below each axis's first gear resonance
-# so the loops stay well damped on the compliant reducer (the plant tests measure the step responses).
+# Factory tuning: velocity-loop crossover per joint class, Hz, but at most a fraction of the reducer's
+# anti-resonance sqrt(k_gear / J_link) / 2 pi (the link swinging on the gear against a motor held still).
+# A motor-side velocity loop much faster than that holds the motor and lets the link ring at the
+# anti-resonance on the gear's own ~5 % damping: 40 Hz on J2 (anti-resonance 16 Hz, load/motor inertia
+# 15:1) made the link overshoot a velocity step by 70 % and left the position loop's poles at ζ ≈ 0.08.
+# At half the anti-resonance the two-mass poles are damped best (ζ ≈ 0.5-1 for load/motor ratios 2-15);
+# the plant tests measure the step responses.
 VELOCITY_BANDWIDTH = {"main": 40.0, "wrist": 60.0}
+ANTIRESONANCE_FRACTION = 0.5
 CURRENT_BANDWIDTH = 1500.0
 FOLLOWING_ERROR_LINK = math.radians(1.0)     # 0x6065 default: 1° of the link
 FOLLOWING_ERROR_TIMEOUT_MS = 10
@@ -110,11 +116,23 @@ def axis_models(robot, nodes, q_start=None) -> list[AxisModel]:
     return out
 
 
+def gear_antiresonance(drive, link_inertia: float) -> float:
+    """Hz: the link swinging on the reducer's stiffness against a motor held still."""
+    return math.sqrt(drive.gear_stiffness / link_inertia) / TWO_PI
+
+
+def factory_velocity_bandwidth(drive, link_inertia: float, *, wrist: bool) -> float:
+    """Hz: the velocity-loop crossover the factory tuning aims at (see VELOCITY_BANDWIDTH)."""
+    return min(VELOCITY_BANDWIDTH["wrist" if wrist else "main"],
+               ANTIRESONANCE_FRACTION * gear_antiresonance(drive, link_inertia))
+
+
 def servo_params(drive, link_inertia: float, q_start: float, *, wrist: bool) -> ServoParams:
     """The FMU's parameters for a drive train, tuned for the link inertia it sees at home."""
     m, f = drive.motor, drive.friction
     j_total = total_inertia(m.rotor_inertia, link_inertia, drive.gear_ratio)
-    gains = gains_for(j_total, VELOCITY_BANDWIDTH["wrist" if wrist else "main"], current_bw=CURRENT_BANDWIDTH)
+    gains = gains_for(j_total, factory_velocity_bandwidth(drive, link_inertia, wrist=wrist),
+                      current_bw=CURRENT_BANDWIDTH)
     return ServoParams(
         gear_ratio=drive.gear_ratio, motor_inertia=m.rotor_inertia, rated_torque=m.rated_torque,
         peak_torque=m.peak_torque, torque_constant=m.torque_constant, phase_resistance=m.phase_resistance,
