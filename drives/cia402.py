@@ -81,6 +81,9 @@ class PowerStateMachine:
     def power_on(self) -> None:
         """Transitions 0 and 1: self-test done, high voltage may be switched on."""
         self.state = State.NOT_READY_TO_SWITCH_ON
+        self.stop = None
+        self.fault_active = False
+        self._last_cw = 0
         self._go(0, State.NOT_READY_TO_SWITCH_ON)
         self._go(1, State.SWITCH_ON_DISABLED)
 
@@ -118,7 +121,7 @@ class PowerStateMachine:
         elif s is State.OPERATION_ENABLED:
             if self.stop is not None:
                 return                                  # a slow-down for 5/8 is under way; let it finish
-            if cmd is Command.DISABLE_OPERATION:
+            if cmd in (Command.SWITCH_ON, Command.DISABLE_OPERATION):     # 0x07: the same bits, here "disable"
                 self._stop_then(5, State.SWITCHED_ON, Ramp.SLOW_DOWN if options.disable_operation else Ramp.NONE)
             elif cmd is Command.SHUTDOWN:
                 self._stop_then(8, State.READY_TO_SWITCH_ON, Ramp.SLOW_DOWN if options.shutdown else Ramp.NONE)

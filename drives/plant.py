@@ -151,6 +151,11 @@ class Plant:
     def time(self) -> float:
         return self.time_us * 1e-6
 
+    @property
+    def sync_time(self) -> float:
+        """Timestamp of the last SYNC: the master's clock (simulated time in lockstep)."""
+        return self._stamp
+
     def _plant_time(self) -> float:
         return self.time_us * 1e-6
 
@@ -260,9 +265,6 @@ class Plant:
                 # after a reset the plant waits for SYNC again, free-running meanwhile
                 self.synced = False
                 self._next_tick = time.monotonic() + self.cycle
-            if command == nmt.RESET_NODE:
-                drive.psm.power_on()
-                drive._take_over()
             if inner is not None:
                 inner(old, new, command)
         return hook

@@ -23,7 +23,7 @@ from fmu.variables import (IN_BRAKE, IN_FAULT_RESET, IN_LOAD_INERTIA, IN_LOAD_TO
                            OUT_MOTOR_POSITION, OUT_POSITION_ACTUAL, OUT_POSITION_DEMAND, OUT_SHAFT_TORQUE,
                            OUT_TORQUE_ACTUAL, OUT_TORQUE_DEMAND, OUT_TORQUE_SATURATED, OUT_VELOCITY_ACTUAL,
                            OUT_VELOCITY_DEMAND)
-from gateway.protocol import emcy
+from gateway.protocol import emcy, nmt
 from gateway.protocol.abort import SdoAbort
 from gateway.protocol.cia402 import (CW_ABS_REL, CW_CHANGE_SET_IMMEDIATELY, CW_HALT, CW_NEW_SET_POINT, SW_INTERNAL_LIMIT,
                                      SW_OMS12, SW_OMS13, SW_REMOTE, SW_TARGET_REACHED, SW_WARNING, Mode, State)
@@ -62,6 +62,9 @@ class ServoDrive:
         self._last_cw = 0
         self._mode = Mode.NONE
         self._csp_prev = None                                   # motor rad: the last CSP target applied
+        self._cmd_position = None                               # motor rad: position demand handed to the FMU
+        self._ramp_pending = False                              # a stop asked for, its ramp not started yet
+        self._cmd_velocity = None                               # motor rad/s: its slope (or the velocity demand)
         self._hold = 0.0                                        # motor rad: position held when not moving
         self._still = 0
         self._pp_target = None                                  # motor rad: the set-point being moved to
@@ -109,8 +112,10 @@ class ServoDrive:
         return check
 
     def _nmt(self, old, new, command) -> None:
-        if old == "INITIALISING" or command is None:
-            # reset node / power-on: the device values came back; the drive's own state goes with them
+        if command == nmt.RESET_NODE:
+            self._restart()
+        elif old == nmt.INITIALISING or command is None:
+            # power-on: the device values came back; the drive's own state goes with them
             self._reset_scaling()
         if self.fault_code and self.dev.values.get((0x1001, 0), 0) == 0:
             # reset communication cleared the error register: a fault still active is raised again
@@ -119,11 +124,19 @@ class ServoDrive:
     def _master_lost(self, producer: int) -> None:
         option = self.dev.values.get((0x6007, 0), ABORT_FAULT)
         if option == ABORT_FAULT:
-            self.fault(emcy.HEARTBEAT, f"heartbeat of node {producer} lost")
+            self.fault(emcy.HEARTBEAT, f"heartbeat of node {producer} lost", announce=False)   # EMCY sent
         elif option == ABORT_QUICK_STOP and self.psm.state is State.OPERATION_ENABLED:
-            self.psm.controlword(0x02, self.options())
+            self._own_command(0x02)
         elif option == ABORT_DISABLE_VOLTAGE:
-            self.psm.controlword(0x00, self.options())
+            self._own_command(0x00)
+
+    def _own_command(self, cw: int) -> None:
+        """A device-control command the drive gives itself (0x6007): the same glue as the master's."""
+        before = self.psm.state
+        self.psm.controlword(cw, self.options())
+        if self.psm.stop is not None and before is State.OPERATION_ENABLED:
+            self._begin_stop()
+        self.dev.values[(0x6041, 0)] = self._statusword()
 
     def power_on(self) -> None:
         self.psm.power_on()
@@ -131,6 +144,22 @@ class ServoDrive:
         self._reset_scaling()
         self._hold = self.out[OUT_POSITION_ACTUAL]
         self._publish(0.0)
+
+    def _restart(self) -> None:
+        """NMT reset node: the drive's application starts again as after power-on (the device has already
+        put its values back): power state, mode, homing, tuning and a latched fault start afresh; the
+        axis itself stays where it is."""
+        self.psm.power_on()
+        if self.fault_code or self.out[OUT_FOLLOWING_ERROR_FAULT] > 0.5:
+            self.fmu.inputs[IN_FAULT_RESET] = 1.0               # a rising edge, held for one step
+            self._fault_reset_pulse = True
+        self.fault_code = 0
+        self._last_cw = 0
+        self._change_mode(self.dev.values[(0x6060, 0)])
+        self._reset_scaling()
+        self._take_over()
+        self._hold = self.out[OUT_POSITION_ACTUAL]
+        self._publish(self.dev.clock())
 
     def _reset_scaling(self) -> None:
         self._shift = 0
@@ -149,13 +178,15 @@ class ServoDrive:
                        fault_reaction=v[(0x605E, 0)])
 
     # ---- faults -----------------------------------------------------------------------------------------
-    def fault(self, code: int, why: str, now: float | None = None) -> None:
-        """A fault inside the drive: transition 13, EMCY, error code 0x603F; the fault reaction follows."""
+    def fault(self, code: int, why: str, now: float | None = None, *, announce: bool = True) -> None:
+        """A fault inside the drive: transition 13, EMCY (unless the device has sent it already: ``announce``
+        False), error code 0x603F; the fault reaction follows."""
         first = self.psm.fault(self.options())
         if first or code != self.fault_code:
             self.fault_code = code
             self.dev.values[(0x603F, 0)] = code
-            self.dev.emcy(code, why.encode()[:5] if False else b"")
+            if announce:
+                self.dev.emcy(code)
             self.faults.append((self.dev.clock() if now is None else now, code, why))
         if first:
             self._begin_stop()
@@ -214,6 +245,9 @@ class ServoDrive:
             out = self.out
             self.homing.start(self.dev.values[(0x6098, 0)], self._home_switch(), int(out[OUT_INDEX_COUNT]))
         self._last_cw = cw
+        # the state machine answers at once, not at the next SYNC: a master polling 0x6041 by SDO between
+        # SYNCs (or before the first) sees the new state, as on a drive whose firmware runs on its own clock
+        self.dev.values[(0x6041, 0)] = self._statusword()
 
     def _fault_cleared(self) -> None:
         self.fmu.inputs[IN_FAULT_RESET] = 1.0                   # a rising edge, held for one step
@@ -237,6 +271,7 @@ class ServoDrive:
         self.profile.reset(self._hold, 0.0)
         self._csp_prev = None
         self._still = 0
+        self._ramp_pending = False
 
     def _pp_controlword(self, cw: int) -> None:
         v = self.dev.values
@@ -265,12 +300,35 @@ class ServoDrive:
 
     # ---- the demand for the next cycle ------------------------------------------------------------------
     def _demand(self, cw: int) -> None:
+        self._command(cw)
+        self._note_command()
+
+    def _note_command(self) -> None:
+        """Remember the command just handed to the FMU: a stop that begins before the next step starts from
+        it (the motion already committed), not from the step before."""
+        inp = self.fmu.inputs
+        mode = inp[IN_MODE]
+        if mode == FMU_POSITION:
+            target = inp[IN_TARGET_POSITION]
+            start = self._cmd_position if self._cmd_position is not None else self.out[OUT_POSITION_ACTUAL]
+            self._cmd_velocity = (target - start) / self.cycle
+            self._cmd_position = target
+        elif mode == FMU_VELOCITY:
+            self._cmd_position = None
+            self._cmd_velocity = inp[IN_TARGET_VELOCITY] + inp[IN_VELOCITY_OFFSET]
+        else:
+            self._cmd_position = self._cmd_velocity = None
+
+    def _command(self, cw: int) -> None:
         inp = self.fmu.inputs
         psm = self.psm
         v = self.dev.values
         limit = v[(0x6072, 0)] * 1e-3 * self._torque_base
         inp[IN_TORQUE_LIMIT_POSITIVE] = limit
         inp[IN_TORQUE_LIMIT_NEGATIVE] = limit
+        if psm.drive_function_enabled and (psm.stop is not None or psm.state is not State.OPERATION_ENABLED):
+            inp[IN_BRAKE] = 0.0
+            self._stopping()                                    # may complete the stop: then torque off now
         if not psm.drive_function_enabled:
             inp[IN_MODE] = FMU_OFF
             inp[IN_BRAKE] = 1.0
@@ -278,7 +336,6 @@ class ServoDrive:
             return
         inp[IN_BRAKE] = 0.0
         if psm.stop is not None or psm.state is not State.OPERATION_ENABLED:
-            self._stopping()
             return
         mode = self._mode
         if mode == CSP:
@@ -382,11 +439,24 @@ class ServoDrive:
             self.dev.values[(0x605D, 0)], Ramp.SLOW_DOWN)
 
     def _begin_stop(self) -> None:
-        """A stop began (quick stop, fault reaction, slow-down before disable): ramp from the present motion."""
-        out = self.out
-        demand_v = out[OUT_VELOCITY_DEMAND] if self._mode != CST else out[OUT_VELOCITY_ACTUAL]
-        self.profile.reset(out[OUT_POSITION_DEMAND], demand_v)
+        """A stop began (quick stop, fault reaction, slow-down before disable). The command for the step
+        under way is already with the FMU, so the ramp starts at the next update, from the motion that
+        step made: wherever the stop was asked (SDO or PDO between SYNCs, a fault found in a step, a lost
+        heartbeat), the demand goes on without a jump."""
+        self._ramp_pending = True
         self._still = 0
+
+    def _start_ramp(self) -> None:
+        out = self.out
+        if self.psm.state is State.FAULT_REACTION_ACTIVE:
+            # the demand may be what went wrong (a following error): ramp the speed the axis really has,
+            # on the velocity loop, so that no position error pulls it anywhere
+            self.profile.reset(out[OUT_POSITION_ACTUAL], out[OUT_VELOCITY_ACTUAL])
+        elif self._cmd_position is not None:                   # position loop: on from the last demand
+            self.profile.reset(self._cmd_position, self._cmd_velocity)
+        else:                                                   # velocity / torque loop: from the axis
+            v = self._cmd_velocity if self._cmd_velocity is not None else out[OUT_VELOCITY_ACTUAL]
+            self.profile.reset(out[OUT_POSITION_ACTUAL], v)
         if self.psm.stop is not None:
             self._ramp_down(self.psm.stop.ramp)
 
@@ -408,13 +478,21 @@ class ServoDrive:
         if stop is None:                                        # QUICK STOP ACTIVE, holding (codes 5–8)
             self._position(self.profile.position)
             return
+        if self._ramp_pending:
+            self._ramp_pending = False
+            self._start_ramp()
         g = self.profile
+        inp = self.fmu.inputs
         if stop.ramp in (Ramp.CURRENT_LIMIT, Ramp.VOLTAGE_LIMIT):
-            inp = self.fmu.inputs
             inp[IN_MODE] = FMU_VELOCITY
             inp[IN_TARGET_VELOCITY] = 0.0
             inp[IN_VELOCITY_OFFSET] = inp[IN_TORQUE_OFFSET] = 0.0
             g.reset(out[OUT_POSITION_ACTUAL], 0.0)
+        elif psm.state is State.FAULT_REACTION_ACTIVE:
+            g.step()
+            inp[IN_MODE] = FMU_VELOCITY
+            inp[IN_TARGET_VELOCITY] = g.velocity
+            inp[IN_VELOCITY_OFFSET] = inp[IN_TORQUE_OFFSET] = 0.0
         else:
             g.step()
             self._position(g.position)
@@ -475,7 +553,7 @@ class ServoDrive:
         out = self.out
         if out[OUT_TORQUE_SATURATED] > 0.5 or self._limited:
             sw |= SW_INTERNAL_LIMIT
-        if self.fault_code and psm.state is not State.FAULT:
+        if self.fault_code and psm.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             sw |= SW_WARNING
         mode = self._mode
         if psm.state is State.QUICK_STOP_ACTIVE or (psm.stop is not None and psm.state is State.OPERATION_ENABLED):
