@@ -102,7 +102,8 @@ class AxisModel:
 def axis_models(robot, nodes, q_start=None) -> list[AxisModel]:
     """One AxisModel per node; node n drives joint n (1-based) of the robot."""
     q0 = np.array(robot.q_home if q_start is None else q_start, dtype=float)
-    m_home = np.diag(robot.dynamics().mass_matrix(q0))
+    # the factory tunes at home, wherever this plant happens to power on
+    m_home = np.diag(robot.dynamics().mass_matrix(robot.q_home))
     out = []
     for node in nodes:
         j = node - 1
