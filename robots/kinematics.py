@@ -21,6 +21,7 @@ _LIMIT_TOL = 1e-9          # rad: an IK angle this far past a limit counts as on
 _POLISH_TOL = 1e-10        # m and rad: the analytic solution is accepted without DLS below this residual
 _MAX_STEP = 0.5            # rad: the largest DLS step per iteration, against wild jumps near singularities
 _TWO_PI = 2.0 * math.pi
+_BRANCH_MARGIN_MIN = 1e-6  # rad: closer than this to a branch boundary (a singularity) the seeded IK searches all eight
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,8 @@ class Kinematics:
         # flange = tcp · tool⁻¹ in raw arrays: R_f = R·R_toolᵀ, p_f = p − R_f·p_tool
         self._tool_Rt = np.array(robot.tool.R.T)
         self._tool_p = np.array(robot.tool.p)
+        self._tool_Rt_l = self._tool_Rt.tolist()
+        self._tool_p_l = self._tool_p.tolist()
         self._q_min, self._q_max = robot.q_min, robot.q_max
         self._n = robot.n
         self._eye = np.eye(6)
@@ -113,6 +116,12 @@ class Kinematics:
 
     def fk_flange(self, q) -> Pose:
         return Pose.from_se3(self._frame(q, self._flange))
+
+    def fk_jacobian(self, q) -> tuple[Pose, np.ndarray]:
+        """fk(q) and jacobian(q) from one forward pass (the Jacobian's own)."""
+        q = np.asarray(q, dtype=float)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self._tcp, _LWA)
+        return Pose.from_se3(pin.updateFramePlacement(self.model, self.data, self._tcp)), J
 
     def jacobian(self, q) -> np.ndarray:
         """(6, n) TCP Jacobian, world-aligned axes at the TCP: rows [v (m/s); ω (rad/s)] per joint rate."""
@@ -184,8 +193,8 @@ class Kinematics:
         par = self.robot.opw
         if par is None:
             raise IKError(f"unreachable: {self.robot.name} has no OPW geometry; use ik_dls")
-        R = pose.R @ self._tool_Rt
-        q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
+        R, p = self._flange_of(pose.R.tolist(), pose.p.tolist())
+        q_all, reachable, geo = opw.inverse_rp(par, R, p, par.to_opw_list(q_near.tolist()))
         if not reachable.any():
             raise IKError(_unreachable_message(geo))
         q, ok, inside = self._wrap(q_all, q_near)   # unreachable rows are NaN: never inside, never ok
@@ -219,50 +228,90 @@ class Kinematics:
         _, q, ok, _ = self._analytic(pose, q_near)
         return [q[i].copy() for i in np.flatnonzero(ok)]
 
-    def ik(self, pose: Pose, q_near, polish: bool = True) -> np.ndarray:
+    def ik(self, pose: Pose, q_near, polish: bool = True, search_all: bool = False) -> np.ndarray:
         """Joint angles (rad) for a TCP pose: the OPW branch nearest q_near (Euclidean joint distance) within
         the limits, then a damped-least-squares polish (skipped when the analytic residual is below 1e-10, or
-        when polish is False). Raises IKError("unreachable: ..." or "outside joint limits: ...")."""
-        q_near = np.asarray(q_near, dtype=float)
+        when polish is False). Raises IKError("unreachable: ..." or "outside joint limits: ...").
+
+        Seeded fast path: only the branch q_near lies on is solved, and it is the answer when it is within the
+        limits and nearer q_near than half the branch margin (opw.branch_of: no other branch can come that
+        close); otherwise, near a singularity or a branch change, all eight are searched. Either way the result
+        is the nearest-branch rule's; search_all=True always searches all eight (the reference)."""
         par = self.robot.opw
         if par is None:
-            return self.ik_dls(pose, q_near)
-        R = pose.R @ self._tool_Rt
-        q_all, reachable, geo = opw.inverse_rp(par, R, pose.p - R @ self._tool_p, par.to_opw(q_near))
-        best = self._nearest(q_all, reachable, q_near)
+            return self.ik_dls(pose, np.asarray(q_near, dtype=float))
+        qn = q_near.tolist() if isinstance(q_near, np.ndarray) else [float(v) for v in q_near]
+        Rt, pt = pose.R.tolist(), pose.p.tolist()
+        R, p = self._flange_of(Rt, pt)
+        hint = par.to_opw_list(qn)
+        best = None
+        if not search_all:
+            branch, margin = opw.branch_of(par, hint)
+            if margin >= _BRANCH_MARGIN_MIN:
+                row = opw.inverse_branch(par, R, p, hint, branch)
+                got = None if row is None else self._wrap_row(row, qn)
+                if got is not None and got[1] < 0.25 * margin * margin:   # distance below margin / 2
+                    best = got[0]
         if best is None:
-            if not reachable.any():
-                raise IKError(_unreachable_message(geo))
-            _, _, inside = self._wrap(q_all, q_near)
-            raise IKError(self._limits_message(q_all, inside))
-        return self.polish(pose, best) if polish else best
+            q_all, reachable, geo = opw.inverse_rp(par, R, p, hint)
+            best = self._nearest(q_all, reachable, qn)
+            if best is None:
+                if not reachable.any():
+                    raise IKError(_unreachable_message(geo))
+                _, _, inside = self._wrap(q_all, np.array(qn))
+                raise IKError(self._limits_message(q_all, inside))
+        q = np.array(best)
+        if not polish or self._residual_ok_l(q, Rt, pt, _POLISH_TOL):
+            return q
+        return self.ik_dls(pose, q, tol=_POLISH_TOL, max_iter=5)
 
-    def _nearest(self, q_all: np.ndarray, reachable: np.ndarray, q_near: np.ndarray):
-        """The branch nearest q_near with every joint (2π-wrapped) inside its limits, or None. Plain floats:
-        for one pose of 8×6 angles this beats a dozen small numpy calls."""
-        lo, hi, qmin, qmax = self._lo, self._hi, self._qmin_l, self._qmax_l
-        qn = q_near.tolist()
+    def _flange_of(self, Rt, pt):
+        """Flange rotation and position (nested floats) of a TCP pose given as nested floats: R·R_toolᵀ and
+        p − R_f·p_tool."""
+        (t00, t01, t02), (t10, t11, t12), (t20, t21, t22) = self._tool_Rt_l
+        tx, ty, tz = self._tool_p_l
+        R, p = [], []
+        for (a, b, c), pi in zip(Rt, pt):
+            r0, r1, r2 = a * t00 + b * t10 + c * t20, a * t01 + b * t11 + c * t21, a * t02 + b * t12 + c * t22
+            R.append((r0, r1, r2))
+            p.append(pi - (r0 * tx + r1 * ty + r2 * tz))
+        return R, p
+
+    def _wrap_row(self, row, qn):
+        """One branch's angles, each joint taken as its 2π-equivalent nearest qn and inside the limits
+        (onto the limit where within _LIMIT_TOL past it): (angles, squared distance from qn), or None where a
+        joint has no equivalent inside its range."""
+        d, out = 0.0, []
+        for v, qj, lo, hi, qmin, qmax in zip(row, qn, self._lo, self._hi, self._qmin_l, self._qmax_l):
+            x = (qj - v) / _TWO_PI
+            if not -0.5 < x < 0.5:      # round(x) is 0 inside: adding 0·2π changes nothing
+                v += _TWO_PI * round(x)
+            if v > hi:
+                v -= _TWO_PI
+            elif v < lo:
+                v += _TWO_PI
+            if v > hi or v < lo:
+                return None
+            if v > qmax:                # onto the limit exactly (min/max without the call)
+                v = qmax
+            elif v < qmin:
+                v = qmin
+            out.append(v)
+            d += (v - qj) ** 2
+        return out, d
+
+    def _nearest(self, q_all: np.ndarray, reachable: np.ndarray, qn: list):
+        """The branch nearest qn (floats) with every joint (2π-wrapped) inside its limits, or None; the
+        first of equals in row order. Plain floats: for one pose of 8×6 angles this beats a dozen small
+        numpy calls."""
         best, best_d = None, math.inf
         for i, row in enumerate(q_all.tolist()):
             if not reachable[i]:
                 continue
-            d, out = 0.0, []
-            for j in range(self._n):
-                v = row[j]
-                v += _TWO_PI * round((qn[j] - v) / _TWO_PI)
-                if v > hi[j]:
-                    v -= _TWO_PI
-                elif v < lo[j]:
-                    v += _TWO_PI
-                if v > hi[j] or v < lo[j]:
-                    break
-                v = min(max(v, qmin[j]), qmax[j])
-                out.append(v)
-                d += (v - qn[j]) ** 2
-            else:
-                if d < best_d:
-                    best, best_d = out, d
-        return None if best is None else np.array(best)
+            got = self._wrap_row(row, qn)
+            if got is not None and got[1] < best_d:
+                best, best_d = got
+        return best
 
     def polish(self, pose: Pose, q, tol: float = _POLISH_TOL, max_iter: int = 5) -> np.ndarray:
         """Refine q with DLS only where its TCP residual exceeds tol (one FK when it does not)."""
@@ -272,9 +321,21 @@ class Kinematics:
         return self.ik_dls(pose, q, tol=tol, max_iter=max_iter)
 
     def _residual_ok(self, pose: Pose, q, tol: float) -> bool:
-        # entries of R differ by about the rotation error (rad) for small errors: no log needed
-        M = self._frame(q, self._tcp)
-        return bool(abs(M.translation - pose.p).max() <= tol and abs(M.rotation - pose.R).max() <= tol)
+        return self._residual_ok_l(np.asarray(q, dtype=float), pose.R.tolist(), pose.p.tolist(), tol)
+
+    def _residual_ok_l(self, q: np.ndarray, Rt, pt, tol: float) -> bool:
+        # entries of R differ by about the rotation error (rad) for small errors: no log needed. Floats: a
+        # dozen comparisons cost less than numpy's abs/max calls on 3-vectors
+        pin.forwardKinematics(self.model, self.data, q)
+        M = pin.updateFramePlacement(self.model, self.data, self._tcp)
+        for a, b in zip(M.translation.tolist(), pt):
+            if not abs(a - b) <= tol:
+                return False
+        for ra, rb in zip(M.rotation.tolist(), Rt):
+            for a, b in zip(ra, rb):
+                if not abs(a - b) <= tol:
+                    return False
+        return True
 
     def ik_dls(self, pose: Pose, q_seed, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
         """Damped least squares from q_seed: converged when the TCP error is below tol (m and rad, each

@@ -35,11 +35,20 @@ class OpwParameters:
     offsets: tuple[float, ...] = (0.0,) * 6   # rad
 
     def __post_init__(self):
-        # as arrays once: these maps run every IK call
+        # as arrays and float lists once: these maps run every IK call
         sg, off = np.array(self.signs, dtype=float), np.array(self.offsets, dtype=float)
         sg.flags.writeable = off.flags.writeable = False
         object.__setattr__(self, "_signs", sg)
         object.__setattr__(self, "_offsets", off)
+        object.__setattr__(self, "_map", tuple(zip(sg.tolist(), off.tolist())))
+        # derived lengths, computed as the inverse always did (the same floats, bit for bit)
+        k2 = self.a2 * self.a2 + self.c3 * self.c3
+        k = math.sqrt(k2)
+        object.__setattr__(self, "_k2", k2)
+        object.__setattr__(self, "_k", k)
+        object.__setattr__(self, "_psi3", math.atan2(self.a2, self.c3))
+        # bound on |d x1 / d(θ2, θ3)| of the wrist centre's arm-plane abscissa x1 (see branch_of)
+        object.__setattr__(self, "_x1_lipschitz", math.hypot(self.c2 + k, k))
 
     def to_opw(self, q) -> np.ndarray:
         return self._signs * np.asarray(q, dtype=float) + self._offsets
@@ -47,6 +56,13 @@ class OpwParameters:
     def from_opw(self, theta) -> np.ndarray:
         # signs are ±1, their own inverse
         return (np.asarray(theta, dtype=float) - self._offsets) * self._signs
+
+    def to_opw_list(self, q) -> list[float]:
+        """to_opw on a sequence of floats, as floats (the same values as to_opw, without numpy's per-call cost)."""
+        return [s * v + o for (s, o), v in zip(self._map, q)]
+
+    def from_opw_list(self, theta) -> list[float]:
+        return [(t - o) * s for (s, o), t in zip(self._map, theta)]
 
     @property
     def psi3(self) -> float:
@@ -83,7 +99,7 @@ def forward(par: OpwParameters, q) -> Pose:
     t = par.to_opw(q)
     c = wrist_centre(par, q)
     R = _rz(t[0]) @ _ry(t[1] + t[2]) @ _rz(t[3]) @ _ry(t[4]) @ _rz(t[5])
-    return Pose._trusted(c + par.c4 * R[:, 2], R)
+    return Pose.trusted(c + par.c4 * R[:, 2], R)
 
 
 @dataclass(frozen=True)
@@ -100,45 +116,100 @@ def inverse(par: OpwParameters, flange: Pose, theta_hint=None) -> tuple[np.ndarr
     return inverse_rp(par, flange.R, flange.p, theta_hint)
 
 
-def inverse_rp(par: OpwParameters, R: np.ndarray, p: np.ndarray, theta_hint=None):
-    """All eight OPW solutions for a flange at position p (3,) with rotation R (3, 3).
+def inverse_rp(par: OpwParameters, R, p, theta_hint=None):
+    """All eight OPW solutions for a flange at position p (3,) with rotation R (3, 3) (arrays or nested float
+    sequences).
 
     Returns (q, reachable, geometry): q (8, 6) robot joint angles (NaN rows where the arm cannot reach), not yet
     wrapped into joint limits; reachable (8,) bool. Rows 0–3: shoulder front elbow up/down, shoulder back elbow
-    up/down; rows 4–7 the same with the wrist flipped. Where an angle is free (wrist or shoulder singularity)
-    it takes its value from theta_hint (OPW angles of the current joints), so the robot does not spin there.
+    up/down; rows 4–7 the same with the wrist flipped (branch_of names the row a posture lies on). Where an angle
+    is free (wrist or shoulder singularity) it takes its value from theta_hint (OPW angles of the current
+    joints), so the robot does not spin there.
     Plain floats throughout: for one pose, numpy's per-call overhead costs more than the arithmetic.
     """
-    a1, a2, b, c1, c2, c3, c4 = par.a1, par.a2, par.b, par.c1, par.c2, par.c3, par.c4
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    px, py, pz = p.tolist()
-    cx, cy, cz = px - c4 * r02, py - c4 * r12, pz - c4 * r22
-    hint = (0.0,) * 6 if theta_hint is None else [float(v) for v in theta_hint]
-
-    rxy2 = cx * cx + cy * cy - b * b
-    k2 = a2 * a2 + c3 * c3
-    k = math.sqrt(k2)
-    reach = (abs(c2 - k), c2 + k)
-    nan_row = [math.nan] * 6
-    rows = [nan_row] * 8
-    reachable = [False] * 8
-    if rxy2 < 0.0:  # inside the cylinder of radius |b| around J1: no arm plane passes through the wrist centre
+    rows: list = [None] * 8
+    R, p, hint = _as_floats(R, p, theta_hint)
+    geo = _branches(par, R, p, hint, (0, 1), (0, 1), rows)
+    cx, cy, cz, s1, s2, reach = geo
+    if s1 is None:   # inside the cylinder of radius |b| around J1: no arm plane passes through the wrist centre
         return (np.full((8, 6), np.nan), np.zeros(8, bool),
                 ArmGeometry(np.array([cx, cy, cz]), (math.nan, math.nan), reach))
+    nan_row = [math.nan] * 6
+    reachable = np.array([r is not None for r in rows])
+    q = par.from_opw(np.array([nan_row if r is None else r for r in rows]))
+    return q, reachable, ArmGeometry(np.array([cx, cy, cz]), (s1, s2), reach)
+
+
+def inverse_branch(par: OpwParameters, R, p, theta_hint, branch: int) -> list[float] | None:
+    """The one row `branch` (0–7, numbered as in inverse_rp) of the inverse, as robot joint angles (floats, not
+    wrapped into limits), or None where that branch cannot reach the pose. The same arithmetic as inverse_rp
+    computes for that row, so the same floats, at an eighth of the cost or less."""
+    rows: list = [None] * 8
+    R, p, hint = _as_floats(R, p, theta_hint)
+    pair, elbow = (branch & 3) >> 1, branch & 1
+    _branches(par, R, p, hint, (pair,), (elbow,), rows)
+    row = rows[branch]
+    return None if row is None else par.from_opw_list(row)
+
+
+def branch_of(par: OpwParameters, theta) -> tuple[int, float]:
+    """The branch (row of inverse_rp) a posture with OPW angles theta lies on, and its margin (rad).
+
+    Each branch has fixed signs of three functions of the angles: the wrist centre's abscissa x1 in the arm
+    plane (+ front, − back over the top), sin(θ3 + ψ3) (+ elbow row 0 of a pair, − row 1) and sin θ5 (+ rows
+    0–3, − the flipped rows 4–7). A solution on another branch has at least one of them at the other sign or
+    zero, so its Euclidean joint distance from theta is at least the margin: min(|x1| / L, asin|sin(θ3 + ψ3)|,
+    asin|sin θ5|), with L the largest slope of x1 in (θ2, θ3). The margin is zero on a boundary (shoulder,
+    elbow or wrist singularity). Joint signs ±1 and 2π turns leave these distances as they are.
+    """
+    t2, t3, t5 = float(theta[1]), float(theta[2]), float(theta[4])
+    psi3 = par._psi3
+    x1 = par.c2 * math.sin(t2) + par._k * math.sin(t2 + t3 + psi3) + par.a1
+    e = math.sin(t3 + psi3)
+    w = math.sin(t5)
+    branch = (0 if x1 > 0.0 else 2) + (0 if e > 0.0 else 1) + (0 if w > 0.0 else 4)
+    margin = min(abs(x1) / par._x1_lipschitz, math.asin(min(abs(e), 1.0)), math.asin(min(abs(w), 1.0)))
+    return branch, margin
+
+
+def _as_floats(R, p, theta_hint):
+    R = R.tolist() if hasattr(R, "tolist") else R
+    p = p.tolist() if hasattr(p, "tolist") else p
+    hint = (0.0,) * 6 if theta_hint is None else (
+        theta_hint.tolist() if hasattr(theta_hint, "tolist") else theta_hint)
+    return R, p, hint
+
+
+def _branches(par: OpwParameters, R, p, hint, pairs, elbows, rows):
+    """The OPW angles of the requested shoulder pairs (0 front, 1 back) and elbows (0, 1), both wrists each,
+    written into rows[i] (None stays where a branch cannot reach). Returns (cx, cy, cz, s1, s2, reach): the
+    wrist centre, its distance from the J2 axis on either side (None, None inside the |b| cylinder) and the
+    arm's reach. One code path for one branch or all eight, so both give the same floats."""
+    a1, b, c1, c2 = par.a1, par.b, par.c1, par.c2
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    px, py, pz = p
+    c4 = par.c4
+    cx, cy, cz = px - c4 * r02, py - c4 * r12, pz - c4 * r22
+
+    rxy2 = cx * cx + cy * cy - b * b
+    k, k2 = par._k, par._k2
+    reach = (abs(c2 - k), c2 + k)
+    if rxy2 < 0.0:
+        return cx, cy, cz, None, None, reach
 
     nx1 = math.sqrt(rxy2) - a1
     phi = math.atan2(cy, cx) if math.hypot(cx, cy) > _SINGULAR_TOL else hint[0] + math.atan2(b, nx1 + a1)
-    t1_front = phi - math.atan2(b, nx1 + a1)
-    t1_back = phi + math.atan2(b, nx1 + a1) - math.pi
     dz = cz - c1
     s1_2 = nx1 * nx1 + dz * dz
     s2_2 = (nx1 + 2.0 * a1) ** 2 + dz * dz
     s1, s2 = math.sqrt(s1_2), math.sqrt(s2_2)
-    psi3 = math.atan2(a2, c3)
+    psi3 = par._psi3
 
-    for pair, (s_2, s, t1, sign_atan, x_in) in enumerate(
-        ((s1_2, s1, t1_front, 1.0, nx1), (s2_2, s2, t1_back, -1.0, nx1 + 2.0 * a1))
-    ):
+    for pair in pairs:
+        if pair == 0:
+            s_2, s, t1, sign_atan, x_in = s1_2, s1, phi - math.atan2(b, nx1 + a1), 1.0, nx1
+        else:
+            s_2, s, t1, sign_atan, x_in = s2_2, s2, phi + math.atan2(b, nx1 + a1) - math.pi, -1.0, nx1 + 2.0 * a1
         arg3 = (s_2 - c2 * c2 - k2) / (2.0 * c2 * k)
         if abs(arg3) > 1.0 + _REACH_TOL or s == 0.0:
             continue
@@ -147,7 +218,8 @@ def inverse_rp(par: OpwParameters, R: np.ndarray, p: np.ndarray, theta_hint=None
         acos3 = math.acos(max(-1.0, min(1.0, arg3)))
         base2 = sign_atan * math.atan2(x_in, dz)
         c1v, s1v = math.cos(t1), math.sin(t1)
-        for elbow, sgn in ((0, -1.0), (1, 1.0)):
+        for elbow in elbows:
+            sgn = -1.0 if elbow == 0 else 1.0
             i = 2 * pair + elbow
             t2 = sgn * acos2 + base2
             t3 = -sgn * acos3 - psi3
@@ -177,7 +249,4 @@ def inverse_rp(par: OpwParameters, R: np.ndarray, p: np.ndarray, theta_hint=None
                 flip = (t4, -math.pi, t6)
             rows[i] = [t1, t2, t3, t4, t5, t6]
             rows[i + 4] = [t1, t2, t3, *flip]
-            reachable[i] = reachable[i + 4] = True
-
-    geometry = ArmGeometry(np.array([cx, cy, cz]), (s1, s2), reach)
-    return par.from_opw(np.array(rows)), np.array(reachable), geometry
+    return cx, cy, cz, s1, s2, reach

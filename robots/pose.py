@@ -54,12 +54,19 @@ class Pose:
         object.__setattr__(self, "R", _frozen(R))
 
     @classmethod
-    def _trusted(cls, p: np.ndarray, R: np.ndarray) -> "Pose":
-        # inner loops build poses from values that are rotations by construction: skip the checks
+    def trusted(cls, p: np.ndarray, R: np.ndarray) -> "Pose":
+        """The fast path for inner loops (~1 µs instead of ~10): a pose from a float64 p (3,) and a rotation
+        matrix R (3, 3) that the caller vouches for (shapes right, finite, R orthonormal by construction).
+        No check and no copy: the two arrays become the pose's own and are made read-only, so pass arrays
+        nobody else keeps writing to (a fresh result, or a copy)."""
         self = object.__new__(cls)
-        object.__setattr__(self, "p", _frozen(p))
-        object.__setattr__(self, "R", _frozen(R))
+        p.flags.writeable = False
+        R.flags.writeable = False
+        object.__setattr__(self, "p", p)
+        object.__setattr__(self, "R", R)
         return self
+
+    _trusted = trusted   # the former private name, kept for callers outside this package
 
     def __setattr__(self, name, value):
         raise AttributeError("Pose is immutable")
@@ -71,7 +78,7 @@ class Pose:
     # --- construction ------------------------------------------------------------------------------------
     @classmethod
     def identity(cls) -> "Pose":
-        return cls._trusted(np.zeros(3), np.eye(3))
+        return cls.trusted(np.zeros(3), np.eye(3))
 
     @classmethod
     def from_xyz_rpy(cls, xyz, rpy) -> "Pose":
@@ -87,7 +94,7 @@ class Pose:
 
     @classmethod
     def from_se3(cls, M: pin.SE3) -> "Pose":
-        return cls._trusted(np.array(M.translation), np.array(M.rotation))
+        return cls.trusted(np.array(M.translation), np.array(M.rotation))
 
     @classmethod
     def exp(cls, twist) -> "Pose":
@@ -124,12 +131,12 @@ class Pose:
     # --- algebra -----------------------------------------------------------------------------------------
     def inverse(self) -> "Pose":
         Rt = self.R.T
-        return Pose._trusted(-(Rt @ self.p), np.array(Rt))
+        return Pose.trusted(-(Rt @ self.p), np.array(Rt))
 
     def __mul__(self, other: "Pose") -> "Pose":
         if not isinstance(other, Pose):
             return NotImplemented
-        return Pose._trusted(self.R @ other.p + self.p, self.R @ other.R)
+        return Pose.trusted(self.R @ other.p + self.p, self.R @ other.R)
 
     def apply(self, points) -> np.ndarray:
         """Map points (3,) or (N, 3) from this pose's frame into the reference frame."""
@@ -147,7 +154,7 @@ class Pose:
     def interpolate(self, other: "Pose", s: float) -> "Pose":
         """Straight line in position, geodesic (slerp) on SO(3) in rotation; s = 0 → self, s = 1 → other."""
         w = pin.log3(self.R.T @ other.R)
-        return Pose._trusted(self.p + s * (other.p - self.p), self.R @ pin.exp3(s * w))
+        return Pose.trusted(self.p + s * (other.p - self.p), self.R @ pin.exp3(s * w))
 
     def isclose(self, other: "Pose", tol_p: float = 1e-9, tol_r: float = 1e-9) -> bool:
         dp, dr = self.distance(other)
