@@ -7,6 +7,10 @@ p0 + (s/Θ)·d with s the rotation angle; orientation follows R0·exp(σ·log(R0
 
 `bounds` are the largest |p'|, |p''|, |p'''| and |w1|, |w2|, |w3| along the path: what turns Cartesian
 limits into limits on ṡ, s̈, s⃛ (limits.py). Paths are constant models; nothing here keeps state.
+
+`state(s, sd, sdd)` is the per-cycle call: the TCP's (p, R, v, ω, a, α) for the path speed ṡ and
+acceleration s̈, the same floats as derivs/rotation/rot_rates combined, with the 3-vectors as lists of
+floats (arithmetic on three floats is cheaper than numpy's per-call cost) and R a fresh array.
 """
 from __future__ import annotations
 
@@ -18,6 +22,14 @@ import numpy as np
 import pinocchio as pin
 
 from . import so3
+
+
+def _state_from(path, s: float, sd: float, sdd: float):
+    """state() from the path's derivs/rotation/rot_rates (paths without a float version of their own)."""
+    p, dp, ddp = path.derivs(s)
+    w1, w2 = path.rot_rates(s)
+    return (p.tolist(), np.array(path.rotation(s)), (dp * sd).tolist(), (w1 * sd).tolist(),
+            (dp * sdd + ddp * (sd * sd)).tolist(), (w1 * sdd + w2 * (sd * sd)).tolist())
 
 
 class PathError(ValueError):
@@ -53,6 +65,7 @@ class LinePath:
         self._w1 = self.R0 @ (self.W / self.S)     # R(s)·W/S is constant: exp(σW)·W = W
         self.bounds = GeometryBounds(lin=(self.length / self.S, 0.0, 0.0), rot=(self.angle / self.S, 0.0, 0.0))
         self._zero = np.zeros(3)
+        self._floats = (self.p0.tolist(), self._dp.tolist(), self._w1.tolist(), self.W.tolist())
 
     def point(self, s: float) -> np.ndarray:
         return self.p0 + s * self._dp
@@ -67,6 +80,17 @@ class LinePath:
 
     def rot_rates(self, s: float):
         return self._w1, self._zero
+
+    def state(self, s: float, sd: float, sdd: float):
+        (p0, p1, p2), dp, w1, (W0, W1, W2) = self._floats
+        if self.angle == 0.0:
+            R = self.R0.copy()
+        else:
+            k = s / self.S
+            R = self.R0 @ pin.exp3(np.array([k * W0, k * W1, k * W2]))
+        # p'' = 0 and w2 = 0 on a line: their terms drop out
+        return ([p0 + s * dp[0], p1 + s * dp[1], p2 + s * dp[2]], R, [x * sd for x in dp], [x * sd for x in w1],
+                [x * sdd for x in dp], [x * sdd for x in w1])
 
 
 class ArcPath:
@@ -110,6 +134,8 @@ class ArcPath:
         k = 1.0 / self.radius
         self.bounds = GeometryBounds(lin=(1.0, k, k * k), rot=(self.angle / self.S, 0.0, 0.0))
         self._zero = np.zeros(3)
+        self._floats = (self.center.tolist(), self.e1.tolist(), self.e2.tolist(), self._w1.tolist(),
+                        self.W.tolist())
 
     def point(self, s: float) -> np.ndarray:
         th = s / self.radius
@@ -131,6 +157,25 @@ class ArcPath:
 
     def rot_rates(self, s: float):
         return self._w1, self._zero
+
+    def state(self, s: float, sd: float, sdd: float):
+        # derivs() term by term on floats
+        C, e1, e2, w1, (W0, W1, W2) = self._floats
+        r = self.radius
+        th = s / r
+        c, si = math.cos(th), math.sin(th)
+        radial = [c * x + si * y for x, y in zip(e1, e2)]
+        p = [o + r * x for o, x in zip(C, radial)]
+        dp = [-si * x + c * y for x, y in zip(e1, e2)]
+        ddp = [-x / r for x in radial]
+        if self.angle == 0.0:
+            R = self.R0.copy()
+        else:
+            k = s / self.S
+            R = self.R0 @ pin.exp3(np.array([k * W0, k * W1, k * W2]))
+        sd2 = sd * sd
+        return (p, R, [x * sd for x in dp], [x * sd for x in w1],
+                [x * sdd + y * sd2 for x, y in zip(dp, ddp)], [x * sdd for x in w1])
 
 
 class SubPath:
@@ -156,6 +201,9 @@ class SubPath:
 
     def rot_rates(self, s):
         return self.base.rot_rates(self.a + s)
+
+    def state(self, s, sd, sdd):
+        return self.base.state(self.a + s, sd, sdd)
 
 
 # Bernstein -> power basis for degree 5: B(λ) = Σ_k λ^k Σ_i M[k, i] P_i
@@ -267,6 +315,9 @@ class BlendPath:
         h = 1e-6 * max(self.S, 1e-6)
         a, b = max(s - h, 0.0), min(s + h, self.S)
         return self._w1(s), (self._w1(b) - self._w1(a)) / (b - a)
+
+    def state(self, s: float, sd: float, sdd: float):
+        return _state_from(self, s, sd, sdd)
 
     def _sampled_bounds(self) -> GeometryBounds:
         n = 4001

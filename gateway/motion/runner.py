@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
+import eigenpy
 import numpy as np
 import ruckig
 
@@ -50,6 +51,8 @@ from .time_scaling import ScanOptions
 from .time_scaling import format_s as _fmt_s
 
 SYNC_MODES = ("path", "phase")
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 PHASE_LIMITS = ("box", "scaled")
 
 
@@ -96,6 +99,14 @@ class CycleCommand:
     done: bool
     stop_reason: Optional[str]  # why the program did not finish (None if it did, or is still running)
 
+    @classmethod
+    def _fast(cls, **fields) -> "CycleCommand":
+        # once per cycle: a frozen dataclass's __init__ pays an object.__setattr__ per field (~2 µs for 19);
+        # the runner always passes every field, so they go straight into the instance dict
+        self = object.__new__(cls)
+        self.__dict__.update(fields)
+        return self
+
 
 @dataclass(frozen=True)
 class MotionEvent:
@@ -128,7 +139,8 @@ class MoveRecord:
 
 
 class _Sample:
-    """Cartesian sample of a plan at one time."""
+    """Cartesian sample of a plan at one time: p, v, w, a, alpha as lists of 3 floats (the cycle's arithmetic
+    is cheaper on floats than on numpy 3-vectors), R a fresh (3, 3) array the command's pose may keep."""
     __slots__ = ("p", "R", "v", "w", "a", "alpha", "slot", "s", "segment", "u")
 
     def __init__(self, p, R, v, w, a, alpha, slot, s, segment, u):
@@ -148,13 +160,9 @@ class _PathExec:
     def sample(self, t):
         st = self.motion.sample(t)
         seg = self.plan.chain.segments[st.index]
-        p, dp, ddp = seg.path.derivs(st.s)
-        R = seg.path.rotation(st.s)
-        w1, w2 = seg.path.rot_rates(st.s)
-        sd, sdd = st.sd, st.sdd
+        p, R, v, w, a, alpha = seg.path.state(st.s, st.sd, st.sdd)
         slot, s_move = seg.move_position(st.s)
-        return _Sample(p, R, dp * sd, w1 * sd, dp * sdd + ddp * (sd * sd), w1 * sdd + w2 * (sd * sd),
-                       slot, s_move, seg.path.kind, st.u)
+        return _Sample(p, R, v, w, a, alpha, slot, s_move, seg.path.kind, st.u)
 
     def finished(self, t):
         return self.motion.finished(t)
@@ -180,7 +188,7 @@ class _PhaseExec:
     def sample(self, t):
         p, R, v, w, a, alpha = self.motion.sample(t)
         u = float(np.linalg.norm(p - self.p0))
-        return _Sample(p, R, v, w, a, alpha, 0, u, "line", u)
+        return _Sample(p.tolist(), R, v.tolist(), w.tolist(), a.tolist(), alpha.tolist(), 0, u, "line", u)
 
     def finished(self, t):
         return self.motion.finished(t)
@@ -251,6 +259,9 @@ class MotionRunner:
         self.events: list[MotionEvent] = []
         self.moves: list[MoveRecord] = []
         self._started = False
+        # per joint (q_min, q_max, v_max, a_max) as floats: the per-cycle checks are scalar loops
+        self._limits = tuple(zip(robot.q_min.tolist(), robot.q_max.tolist(), robot.v_max.tolist(),
+                                 robot.a_max.tolist()))
 
     # --- validation against the robot -------------------------------------------------------------------
     def _check_program(self):
@@ -282,10 +293,8 @@ class MotionRunner:
         self._qdd = np.zeros(self.robot.n)
         self._tool = self.program.tool.name if self.program.tool is not None else None
         self._kin = self._kins[self._tool]
-        pose = self._kin.fk(q)
-        self._p, self._R = np.array(pose.p), np.array(pose.R)
-        self._v = np.zeros(3)
-        self._w = np.zeros(3)
+        self._set_pose(self._kin.fk(q))
+        self._twist = np.zeros(6)
         self._nominal = (self._p.copy(), self._R.copy())
         self._c = np.zeros(3)
         self._cd = np.zeros(3)
@@ -407,8 +416,7 @@ class MotionRunner:
             elif isinstance(ins, ToolChange):
                 self._tool = ins.tool.name
                 self._kin = self._kins[self._tool]
-                pose = self._kin.fk(self._q)
-                self._p, self._R = np.array(pose.p), np.array(pose.R)
+                self._set_pose(self._kin.fk(self._q))
                 self._nominal = (self._p.copy(), self._R.copy())
                 self._pc += 1
             elif isinstance(ins, Dwell):
@@ -586,7 +594,7 @@ class MotionRunner:
             self._close_record(t)
         ins = self.program.instructions[index]
         self._record = MoveRecord(index=index, kind=ins.kind, line=ins.line, t_start=t,
-                                  start=robots.Pose._trusted(self._p.copy(), self._R.copy()))
+                                  start=self._pose)
         return self._record
 
     def _close_record(self, t):
@@ -594,7 +602,7 @@ class MotionRunner:
         if rec is None:
             return
         rec.t_end = t
-        rec.end = robots.Pose._trusted(self._p.copy(), self._R.copy())
+        rec.end = self._pose
         self.moves.append(rec)
         self._record = None
 
@@ -639,10 +647,17 @@ class MotionRunner:
                 return self._begin_failure(t_prev, t, f"{self._what()}: malformed correction {correction!r}")
             if not (np.all(np.isfinite(c)) and np.all(np.isfinite(cd))):
                 return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
-        p = sm.p + c
-        v = sm.v + cd
-        a = sm.a + (cd - self._cd) / self.cycle if applied else sm.a
-        result = self._solve(p, sm.R, v, sm.w, a, sm.alpha)
+        cl, cdl = c.tolist(), cd.tolist()
+        p = [x + y for x, y in zip(sm.p, cl)]
+        v = [x + y for x, y in zip(sm.v, cdl)]
+        if applied:
+            dt = self.cycle
+            a = [x + (y - z) / dt for x, y, z in zip(sm.a, cdl, self._cd.tolist())]
+        else:
+            a = sm.a
+        pose = robots.Pose.trusted(np.array(p), sm.R)
+        twist = np.array(v + sm.w)
+        result = self._solve(pose, twist, a + sm.alpha)
         if isinstance(result, str):
             where = f" at {_fmt_s(sm.s, 'm')}" if math.isfinite(sm.s) else ""
             return self._begin_failure(t_prev, t, f"{self._what()}{where}: {result}")
@@ -654,7 +669,7 @@ class MotionRunner:
         self._distance += max(sm.u - self._u_prev, 0.0)
         self._u_prev = sm.u
         self._c, self._cd = c, cd
-        self._commit(q, qd, qdd, p, sm.R, v, sm.w)
+        self._commit(q, qd, qdd, pose, twist)
         return self._command(t, sm.segment, sm.s, self._c)
 
     def _line_deviation(self, p) -> float:
@@ -667,49 +682,64 @@ class MotionRunner:
         e0, e1, e2 = r0 - k * d[0], r1 - k * d[1], r2 - k * d[2]
         return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
 
-    def _solve(self, p, R, v, w, a, alpha):
-        """IK and checks; returns (q, qd, qdd) or the reason (str) they fail."""
+    def _solve(self, pose, twist, acc):
+        """IK and checks for the commanded TCP pose, its twist [v; ω] (6,) and acceleration [a; α] (6 floats);
+        returns (q, qd, qdd) or the reason (str) they fail."""
         kin = self._kin
         try:
-            q = kin.ik(robots.Pose._trusted(np.array(p), np.array(R)), self._q)
+            q = kin.ik(pose, self._q)
         except robots.IKError as e:
             return f"IK fails: {e}"
         bad = self._check_joints(q)
         if bad:
             return bad
         J = kin.jacobian(q)
-        try:
-            J_inv = np.linalg.inv(J)
-            qd = J_inv @ np.concatenate([v, w])
+        lu = eigenpy.PartialPivLU(J)      # one factorisation, two solves: a third of np.linalg.inv's cost
+        qd = lu.solve(twist)
+        if math.isfinite(sum(qd.tolist())):
             h = 1e-3    # s: J̇·qd by a forward difference along qd, O(h·|qd|²) error
             Jdot_qd = (kin.jacobian(q + h * qd) - J) @ qd / h
-            qdd = J_inv @ (np.concatenate([a, alpha]) - Jdot_qd)
-        except np.linalg.LinAlgError:
+            qdd = lu.solve(np.array(acc) - Jdot_qd)
+        else:           # J exactly singular (a zero pivot): the commands' own differences
             qd = (q - self._q) / self.cycle
             qdd = (qd - self._qd) / self.cycle
         return q, qd, qdd
 
     def _check_joints(self, q) -> Optional[str]:
-        robot = self.robot
-        past = np.maximum(robot.q_min - q, q - robot.q_max)
-        j = int(np.argmax(past))
-        if past[j] > 1e-9:
-            return (f"J{j + 1} command {math.degrees(q[j]):.2f}° outside its range "
-                    f"{math.degrees(robot.q_min[j]):.1f}°..{math.degrees(robot.q_max[j]):.1f}°")
-        speed = np.abs(q - self._q) / self.cycle
-        over = speed / robot.v_max
-        j = int(np.argmax(over))
-        if over[j] > 1.0 + self.options.speed_tolerance:
-            return (f"J{j + 1} speed {math.degrees(speed[j]):.1f}°/s over its limit "
-                    f"{math.degrees(robot.v_max[j]):.1f}°/s")
+        """The command q against the joint ranges and the speed (and, if asked, the acceleration) the step
+        from the last commands implies; the joint most past its limit is named. Scalar loops: six joints."""
+        ql, prev = q.tolist(), self._q.tolist()
+        j, worst = 0, -math.inf
+        for i, (v, (lo, hi, _, _)) in enumerate(zip(ql, self._limits)):
+            past = max(lo - v, v - hi)
+            if past > worst:
+                j, worst = i, past
+        if worst > 1e-9:
+            lo, hi = self._limits[j][:2]
+            return (f"J{j + 1} command {math.degrees(ql[j]):.2f}° outside its range "
+                    f"{math.degrees(lo):.1f}°..{math.degrees(hi):.1f}°")
+        dt = self.cycle
+        j, worst = 0, -math.inf
+        for i, (v, v0, (_, _, vmax, _)) in enumerate(zip(ql, prev, self._limits)):
+            over = abs(v - v0) / dt / vmax
+            if over > worst:
+                j, worst = i, over
+        if worst > 1.0 + self.options.speed_tolerance:
+            return (f"J{j + 1} speed {math.degrees(abs(ql[j] - prev[j]) / dt):.1f}°/s over its limit "
+                    f"{math.degrees(self._limits[j][2]):.1f}°/s")
         factor = self.options.accel_check
         if factor is not None:
-            acc = np.abs(q - 2.0 * self._q + self._q_hist[0]) / self.cycle ** 2
-            over = acc / robot.a_max
-            j = int(np.argmax(over))
-            if over[j] > factor * (1.0 + self.options.speed_tolerance):
-                return (f"J{j + 1} acceleration {math.degrees(acc[j]):.0f}°/s² over {factor:g} × its limit "
-                        f"{math.degrees(robot.a_max[j]):.0f}°/s²")
+            prev2 = self._q_hist[0].tolist()
+            dt2 = dt ** 2
+            j, worst = 0, -math.inf
+            for i, (v, v0, v1, (_, _, _, amax)) in enumerate(zip(ql, prev, prev2, self._limits)):
+                over = abs(v - 2.0 * v0 + v1) / dt2 / amax
+                if over > worst:
+                    j, worst = i, over
+            if worst > factor * (1.0 + self.options.speed_tolerance):
+                acc = abs(ql[j] - 2.0 * prev[j] + prev2[j]) / dt2
+                return (f"J{j + 1} acceleration {math.degrees(acc):.0f}°/s² over {factor:g} × its limit "
+                        f"{math.degrees(self._limits[j][3]):.0f}°/s²")
         return None
 
     # --- joint cycle ------------------------------------------------------------------------------------
@@ -718,11 +748,9 @@ class MotionRunner:
         bad = self._check_joints(q)
         if bad:
             return self._begin_failure(t_prev, t, f"{self._what()}: {bad}")
-        pose = self._kin.fk(q)
-        J = self._kin.jacobian(q)
-        tw = J @ qd
-        self._commit(q, qd, qdd, np.array(pose.p), np.array(pose.R), tw[:3], tw[3:])
-        return self._command(t, "joint", math.nan, np.zeros(3))
+        pose, J = self._kin.fk_jacobian(q)
+        self._commit(q, qd, qdd, pose, J @ qd)
+        return self._command(t, "joint", math.nan, _ZERO3)
 
     # --- stops ------------------------------------------------------------------------------------------
     def _begin_stop(self, t_prev, reason):
@@ -789,12 +817,11 @@ class MotionRunner:
             q = np.clip(q, self.robot.q_min, self.robot.q_max)
             qd = np.where(outside, 0.0, qd)
             qdd = np.where(outside, 0.0, qdd)
-        pose = self._kin.fk(q)
-        tw = self._kin.jacobian(q) @ qd
-        self._commit(q, qd, qdd, np.array(pose.p), np.array(pose.R), tw[:3], tw[3:])
+        pose, J = self._kin.fk_jacobian(q)
+        self._commit(q, qd, qdd, pose, J @ qd)
         if m.finished(t):
             return self._finish(t, self._reason)
-        return self._command(t, "joint", math.nan, np.zeros(3))
+        return self._command(t, "joint", math.nan, _ZERO3)
 
     def _start_correction_brake(self, t0):
         if not np.any(self._cd):
@@ -828,10 +855,16 @@ class MotionRunner:
         return self._finish(t, self._reason or reason)
 
     # --- outputs ----------------------------------------------------------------------------------------
-    def _commit(self, q, qd, qdd, p, R, v, w):
+    def _commit(self, q, qd, qdd, pose, twist):
+        """The cycle's command: joints, the TCP pose (kept as the command's, immutable) and twist (6,)."""
         self._q_hist = (self._q, self._q_hist[0])
         self._q, self._qd, self._qdd = q, qd, qdd
-        self._p, self._R, self._v, self._w = p, R, v, w
+        self._set_pose(pose)
+        self._twist = twist
+
+    def _set_pose(self, pose):
+        self._pose = pose
+        self._p, self._R = pose.p, pose.R      # read-only views; copy before changing
 
     def _command(self, t, segment, s, correction) -> CycleCommand:
         if self._stopping and self._exec is not None and self._joint_brake is None:
@@ -841,10 +874,8 @@ class MotionRunner:
                 if self._corr_brake is None or t >= self._corr_brake[0] + self._corr_brake[1].duration:
                     return self._finish(t, self._reason, segment=segment, s=s, correction=correction)
         ins = self.program.instructions[self._slot] if self._slot is not None else None
-        return CycleCommand(
-            t=t, q=self._q, qd=self._qd, qdd=self._qdd,
-            pose=robots.Pose._trusted(np.array(self._p), np.array(self._R)),
-            twist=np.concatenate([self._v, self._w]),
+        return CycleCommand._fast(
+            t=t, q=self._q, qd=self._qd, qdd=self._qdd, pose=self._pose, twist=self._twist,
             move=self._slot, kind=ins.kind if ins is not None else "", line=ins.line if ins is not None else None,
             segment=segment, s=s, path_distance=self._distance, arc_on=self._arc is not None,
             schedule=self._arc, correction=np.array(correction), stopping=self._stopping, done=False,
@@ -853,8 +884,7 @@ class MotionRunner:
     def _emit_hold(self, t, segment: str):
         self._qd = np.zeros(self.robot.n)
         self._qdd = np.zeros(self.robot.n)
-        self._v = np.zeros(3)
-        self._w = np.zeros(3)
+        self._twist = np.zeros(6)
         return self._command(t, segment, math.nan, self._c)
 
     def _finish(self, t, reason, segment="", s=math.nan, correction=None):
@@ -871,11 +901,9 @@ class MotionRunner:
         n = self.robot.n
         self._qd = np.zeros(n)
         self._qdd = np.zeros(n)
-        self._v = np.zeros(3)
-        self._w = np.zeros(3)
-        return CycleCommand(
-            t=t, q=self._q, qd=self._qd, qdd=self._qdd,
-            pose=robots.Pose._trusted(np.array(self._p), np.array(self._R)), twist=np.zeros(6),
+        self._twist = np.zeros(6)
+        return CycleCommand._fast(
+            t=t, q=self._q, qd=self._qd, qdd=self._qdd, pose=self._pose, twist=self._twist,
             move=None, kind="", line=None, segment="", s=math.nan, path_distance=self._distance,
             arc_on=self._arc is not None, schedule=self._arc, correction=np.array(self._c), stopping=False,
             done=True, stop_reason=self._reason)
