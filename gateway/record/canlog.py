@@ -1,0 +1,136 @@
+"""The run's CAN log in candump ``-l`` format, written as the run goes.
+
+One line per frame, ``(1700000000.123456) can0 181#0123456789ABCDEF T``: seconds with microseconds, the
+channel, ID#DATA as candump writes it (3 hex digits for 11-bit, 8 for 29-bit identifiers, ``R`` for remote
+frames, ``##F`` for CAN FD), and the direction as seen by the master, ``T`` sent, ``R`` received (the
+extra-info field of can-utils' log format: python-can's LogReader reads it as ``is_rx``; canplayer ignores
+it; log2asc turns it into Tx/Rx).
+
+Timestamps are the run's clock (simulated time in lockstep) plus an epoch, so tools show a date and the
+simulated seconds read off the fractional part; they never go backwards (a frame stamped earlier than the
+one before is written with the earlier line's time, and counted). Lines are buffered and written with one
+``write`` + ``flush`` when ``mark(t)`` finds ``flush_seconds`` of run time gone by since the last flush, so a
+process killed by SIGKILL leaves a file that ends with the last complete flush (whole lines, whole cycles).
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import can
+
+from gateway.protocol.framelen import frame_bits
+
+from .errors import RecordError
+
+CAN_ERR_FLAG = 0x20000000
+CAN_ERR_BUSERROR = 0x00000080
+# bits on the wire by data length, without and with worst-case stuffing, [11-bit, 29-bit identifier]
+_BITS = [tuple(frame_bits(n, extended=e) for n in range(9)) for e in (False, True)]
+_BITS_WORST = [tuple(frame_bits(n, extended=e, stuffing=True) for n in range(9)) for e in (False, True)]
+
+
+class CanLog:
+    """Writer of can.log. ``frame`` per frame (fast path), ``mark`` once per cycle, ``close`` at the end.
+
+    The line is made in ``frame`` (~0.5 µs): the "(time) channel " prefix is made once per distinct
+    timestamp and the "ID#" part once per identifier, since a cycle's frames share a few of each (a numpy
+    batch formatter was tried and was slower at a cycle's worth of frames). ``frame`` also counts the
+    cycle's bus bits (``take_cycle_counts``), so the recorder's tap costs one call per frame.
+    """
+
+    def __init__(self, path: Path, *, channel: str = "can0", epoch_us: int = 0, flush_seconds: float = 0.01) -> None:
+        if not (isinstance(channel, str) and channel and channel.isascii()
+                and not any(ch.isspace() for ch in channel)):
+            raise RecordError(f"CAN log channel name {channel!r}: needs a non-empty ASCII name without spaces, e.g. can0")
+        try:
+            flush_seconds = float(flush_seconds)
+        except (TypeError, ValueError):
+            flush_seconds = math.nan
+        if not (flush_seconds >= 0.0 and math.isfinite(flush_seconds)):
+            raise RecordError(f"CAN log flush interval {flush_seconds!r} s: needs a finite value ≥ 0")
+        self.path = Path(path)
+        try:
+            self._f = self.path.open("xb")
+        except OSError as err:
+            raise RecordError(f"{self.path}: cannot create the CAN log: {err.strerror}") from None
+        self.channel = channel
+        self.epoch_us = int(epoch_us)
+        self.flush_seconds = flush_seconds
+        self._lines: list[str] = []
+        self._last_ts = None
+        self._last_us = -(1 << 62)
+        self._prefix = ""
+        self._ids: dict[int, str] = {}
+        self._flushed_t = -math.inf
+        self.frames = 0
+        self.clamped = 0            # frames whose timestamp went backwards and was held
+        self.flushes = 0
+        # bus use since the last cycle: classic data frames (remote, error and FD frames are not counted)
+        self.cycle_frames = self.cycle_bits = self.cycle_bits_worst = 0
+
+    def frame(self, msg: can.Message, rx: bool) -> None:
+        ts = msg.timestamp
+        if ts != self._last_ts:
+            us = round((ts or 0.0) * 1e6) + self.epoch_us
+            if us < self._last_us:
+                us = self._last_us
+                self.clamped += 1
+            self._last_us = us
+            self._last_ts = ts
+            self._prefix = f"({us // 1000000}.{us % 1000000:06d}) {self.channel} "
+        self.frames += 1
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
+            self._lines.append(self._prefix + self._special(msg, rx))
+            return
+        key = msg.arbitration_id | (1 << 31 if msg.is_extended_id else 0)
+        entry = self._ids.get(key)
+        if entry is None:
+            ext = bool(msg.is_extended_id)
+            entry = self._ids[key] = (f"{msg.arbitration_id:08X}#" if ext else f"{msg.arbitration_id:03X}#",
+                                      _BITS[ext], _BITS_WORST[ext])
+        n = msg.dlc
+        self.cycle_frames += 1
+        self.cycle_bits += entry[1][n]
+        self.cycle_bits_worst += entry[2][n]
+        self._lines.append(self._prefix + entry[0] + msg.data.hex().upper() + (" R\n" if rx else " T\n"))
+
+    def take_cycle_counts(self) -> tuple[int, int, int]:
+        """(frames, bits, worst-case bits) of the classic frames logged since the last call."""
+        out = (self.cycle_frames, self.cycle_bits, self.cycle_bits_worst)
+        self.cycle_frames = self.cycle_bits = self.cycle_bits_worst = 0
+        return out
+
+    @staticmethod
+    def _special(msg: can.Message, rx: bool) -> str:
+        if msg.is_error_frame:        # as python-can writes them: the error flag id, no direction
+            return f"{CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}#{msg.data.hex().upper()}\n"
+        ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+        if msg.is_remote_frame:
+            data = f"R{msg.dlc}" if msg.dlc else "R"
+        else:
+            flags = (1 if msg.bitrate_switch else 0) | (2 if msg.error_state_indicator else 0)
+            data = f"#{flags:X}{msg.data.hex().upper()}"
+        return f"{ident}#{data}{' R' if rx else ' T'}\n"
+
+    def mark(self, t: float) -> None:
+        """End of a cycle at run time t (s): write and flush if flush_seconds have passed since the last flush."""
+        if t - self._flushed_t >= self.flush_seconds:
+            self.flush(t)
+
+    def flush(self, t: float | None = None) -> None:
+        if self._lines:
+            self._f.write("".join(self._lines).encode("ascii"))
+            self._lines.clear()
+        self._f.flush()
+        self.flushes += 1
+        if t is not None:
+            self._flushed_t = t
+
+    def close(self) -> None:
+        if self._f.closed:
+            return
+        self.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
