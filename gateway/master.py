@@ -91,6 +91,7 @@ class Axis:
     velocity: float = 0.0               # rad/s, estimated from positions
     last_heartbeat: float = math.nan
     nmt_state: str = ""
+    lost: bool = False                  # stopped answering: not waited for any more
     emcy: list = field(default_factory=list)
 
 
@@ -546,16 +547,19 @@ class Master:
             # the plant is in this process: one pump answers the SYNC; then take everything it sent
             self.pump()
             self._drain()
-        while not all(a.seen for a in order):
+        while not all(a.seen or a.lost for a in order):
             left = deadline_wall - time.monotonic()
             if left <= 0:
                 break
             self._receive(min(left, 0.05))
-        missing = [a.node for a in order if not a.seen]
+        missing = [a.node for a in order if not a.seen and not a.lost]
         if cfg.realtime:
             self._missed(len(missing))
         elif missing:
             names = ", ".join(str(n) for n in missing)
+            for a in order:
+                if a.node in missing:
+                    a.lost = True
             self.request_stop(f"no TPDO from node{'s' if len(missing) > 1 else ''} {names} within "
                               f"{cfg.tpdo_timeout:g} s of SYNC {self.cycles}")
         # anything else already waiting (heartbeats, EMCY) is handled now, not a cycle late
@@ -577,6 +581,8 @@ class Master:
         now = self._now()
         timeout = self.config.heartbeat_timeout
         for a in self._order:
+            if a.lost:
+                continue
             if now - a.last_heartbeat > timeout:
                 self.request_stop(f"node {a.node} heartbeat lost (none for {(now - a.last_heartbeat) * 1e3:.0f} ms)")
                 a.last_heartbeat = now            # report once per silence
@@ -594,6 +600,8 @@ class Master:
     def at_rest(self) -> bool:
         """Every axis out of OPERATION ENABLED and not ramping: quick stop done, disabled or faulted."""
         for a in self._order:
+            if a.lost:
+                continue                      # nothing to know about a node that does not answer
             if a.state in (State.OPERATION_ENABLED, State.FAULT_REACTION_ACTIVE):
                 return False
             if a.state is State.QUICK_STOP_ACTIVE and not a.statusword & 0x0400:

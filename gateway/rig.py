@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 
 import robots as robots_pkg
-from gateway.bus import BusSpec
+from gateway.bus import BusSpec, open_bus
+from gateway.faults import Collide, Collisions, Drop, FaultyBus
+from gateway.faults import parse as parse_fault
 from gateway.feedforward import FeedForward
 from gateway.master import Master, MasterConfig, MasterError
 from gateway.motion import DEMO_PROGRAM, load_program
@@ -47,7 +49,9 @@ class RunOptions:
     nodes: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
     sensor: Path | None = None          # seam sensor description (default: the shipped one)
     extra_cycles: int = 200             # cycles held at rest after the program (settling, last frames)
+    faults: tuple[str, ...] = ()        # fault specs (gateway.faults): drop:..., silence:..., collide:...
     log: object = None                  # callable(text) for events
+    observer: object = None             # callable(cmd, fb, q_act) every cycle (tests, tools)
 
 
 @dataclass
@@ -79,6 +83,7 @@ class Rig:
         self.spec = BusSpec.parse(options.bus)
         self.plant = None
         self.plant_process: subprocess.Popen | None = None
+        self._plant_bus = None
         self.master: Master | None = None
         self.runner = None
         self.recorder = None
@@ -93,9 +98,24 @@ class Rig:
         mode = opt.plant
         if mode == "auto":
             mode = "inprocess" if self.spec.interface == "virtual" else "process"
+        faults = [parse_fault(f) for f in opt.faults]
+        drops = [f for f in faults if isinstance(f, Drop)]
+        collisions = [f for f in faults if isinstance(f, Collide)]
         if mode == "inprocess":
             from drives.plant import Plant
-            self.plant = Plant(self.spec, opt.nodes, self.robot, threaded=opt.realtime).start()
+            bus = self.spec
+            if drops:
+                bus = self._plant_bus = FaultyBus(open_bus(self.spec, wire_clock="wall" if opt.realtime else "sim"),
+                                                  drops)
+            self.plant = Plant(bus, opt.nodes, self.robot, threaded=opt.realtime)
+            if drops:
+                plant = self.plant
+                self._plant_bus.clock = lambda: plant.sync_time if plant.synced else None
+            if collisions:
+                self.plant.peripherals.append(Collisions(collisions))
+            self.plant.start()
+        elif faults:
+            raise RigError("fault injection needs the plant in this process (a virtual bus)")
         elif mode == "process":
             nodes = ",".join(str(n) for n in opt.nodes)
             cmd = [sys.executable, "-m", "gateway.cli", "drives", "--bus", str(self.spec), "--nodes", nodes,
@@ -112,6 +132,9 @@ class Rig:
         if self.plant is not None:
             self.plant.close()
             self.plant = None
+        if self._plant_bus is not None:
+            self._plant_bus.shutdown()
+            self._plant_bus = None
         if self.plant_process is not None:
             self.plant_process.send_signal(signal.SIGINT)
             try:
@@ -143,8 +166,7 @@ class Rig:
                                bitrate=self.spec.bitrate or 1_000_000)
             pump = self.plant.pump if self.plant is not None and not self.plant.threaded else None
             tap = self.recorder.can_frame if self.recorder is not None else None
-            self.master = Master(self.spec if self.plant is None or self.plant._owns_bus else self.plant.bus,
-                                 cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
+            self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
             master = self.master
             master.boot()
             master.start()
@@ -198,6 +220,8 @@ class Rig:
                 master.finish_stop()
                 break
             q_act = self.plant.q if self.plant is not None else ff.link_estimate(fb.position, fb.torque)
+            if opt.observer is not None:
+                opt.observer(cmd, fb, q_act)
             if rec is not None:
                 rec.cycle(_sample(fb, cmd, q_act, kin, self.plant, master))
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
