@@ -142,14 +142,17 @@ def inverse_rp(par: OpwParameters, R, p, theta_hint=None):
 
 def inverse_branch(par: OpwParameters, R, p, theta_hint, branch: int) -> list[float] | None:
     """The one row `branch` (0–7, numbered as in inverse_rp) of the inverse, as robot joint angles (floats, not
-    wrapped into limits), or None where that branch cannot reach the pose. The same arithmetic as inverse_rp
-    computes for that row, so the same floats, at an eighth of the cost or less."""
+    wrapped into limits), or None where that branch cannot reach the pose. R: three rows of three floats, p and
+    theta_hint: sequences of floats (lists, not arrays: this is the per-cycle path). The same arithmetic as
+    inverse_rp computes for that row, so the same floats, at a third of the cost."""
     rows: list = [None] * 8
-    R, p, hint = _as_floats(R, p, theta_hint)
-    pair, elbow = (branch & 3) >> 1, branch & 1
-    _branches(par, R, p, hint, (pair,), (elbow,), rows)
+    _branches(par, R, p, theta_hint, _PAIR_OF[branch], _ELBOW_OF[branch], rows)
     row = rows[branch]
     return None if row is None else par.from_opw_list(row)
+
+
+_PAIR_OF = tuple(((b & 3) >> 1,) for b in range(8))
+_ELBOW_OF = tuple((b & 1,) for b in range(8))
 
 
 def branch_of(par: OpwParameters, theta) -> tuple[int, float]:

@@ -1,10 +1,13 @@
 """Per-cycle cost of MotionRunner.step() on a program, with the share spent in IK.
 
-    python -m gateway.motion.bench [program.yaml] [--cycles N] [--sync path|phase]
+    python -m gateway.motion.bench [program.yaml] [--cycles N] [--sync path|phase] [--repeat K]
 
 Runs the program (default: the demo) offline at 1 ms for up to N cycles and prints the wall time per
 step (mean, median, 99th percentile) over the Cartesian and the joint cycles, and how much of a
-Cartesian cycle the robot's IK takes. A benchmark, not a test: figures depend on the machine.
+Cartesian cycle the robot's IK takes. The step times come from a run without the IK timer (it costs
+about a microsecond a call itself); the IK figures from a second run with it. --repeat K prints K
+rounds: the machine is shared, so compare medians over several. A benchmark, not a test: figures
+depend on the machine.
 """
 from __future__ import annotations
 
@@ -19,6 +22,8 @@ import robots
 from . import DEMO_PROGRAM, ProgramError, load_program
 from .runner import MotionRunner, RunnerOptions
 
+CARTESIAN_SEGMENTS = ("line", "arc", "blend")
+
 
 class _TimedKinematics:
     """Wraps a Kinematics to time its ik() calls; everything else passes through."""
@@ -28,10 +33,10 @@ class _TimedKinematics:
         self.ik_time = 0.0
         self.ik_calls = 0
 
-    def ik(self, pose, q_near):
+    def ik(self, pose, q_near, *args, **kwargs):
         t0 = time.perf_counter()
         try:
-            return self._kin.ik(pose, q_near)
+            return self._kin.ik(pose, q_near, *args, **kwargs)
         finally:
             self.ik_time += time.perf_counter() - t0
             self.ik_calls += 1
@@ -40,37 +45,51 @@ class _TimedKinematics:
         return getattr(self._kin, name)
 
 
-def measure(program, robot, cycles: int, options: RunnerOptions) -> dict:
+def _stats(xs) -> dict:
+    if not xs:
+        return {"cycles": 0}
+    a = np.array(xs) * 1e6
+    return {"cycles": len(a), "mean_us": float(a.mean()), "median_us": float(np.median(a)),
+            "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+
+
+def _run(program, robot, cycles: int, options: RunnerOptions, timed: bool):
+    """Step times (s) of the Cartesian and the joint cycles, and the IK time spent in the Cartesian ones."""
     runner = MotionRunner(robot, program, 1e-3, options)
     runner.start(robot.q_home)
-    timed = {k: _TimedKinematics(v) for k, v in runner._kins.items()}
-    runner._kins = timed
-    runner._kin = timed[runner._tool]
+    kins = None
+    if timed:
+        kins = {k: _TimedKinematics(v) for k, v in runner._kins.items()}
+        runner._kins = kins
+        runner._kin = kins[runner._tool]
     cart, joint = [], []
     ik_in_cart = 0.0
+    clock = time.perf_counter
     for _ in range(cycles):
-        before = sum(t.ik_time for t in timed.values())
-        t0 = time.perf_counter()
+        before = sum(t.ik_time for t in kins.values()) if timed else 0.0
+        t0 = clock()
         cmd = runner.step()
-        dt = time.perf_counter() - t0
-        ik = sum(t.ik_time for t in timed.values()) - before
+        dt = clock() - t0
         if cmd.done:
             break
-        if cmd.segment in ("line", "arc", "blend"):
+        if cmd.segment in CARTESIAN_SEGMENTS:
             cart.append(dt)
-            ik_in_cart += ik
+            if timed:
+                ik_in_cart += sum(t.ik_time for t in kins.values()) - before
         elif cmd.segment == "joint":
             joint.append(dt)
+    return cart, joint, ik_in_cart
 
-    def stats(xs):
-        a = np.array(xs) * 1e6
-        return {"cycles": len(a), "mean_us": float(a.mean()), "median_us": float(np.median(a)),
-                "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())} if len(a) else {"cycles": 0}
 
-    out = {"cartesian": stats(cart), "joint": stats(joint)}
+def measure(program, robot, cycles: int, options: RunnerOptions) -> dict:
+    """{"cartesian": stats, "joint": stats}; stats: cycles, mean_us, median_us, p99_us, max_us (untimed run)
+    and for the Cartesian cycles ik_mean_us, ik_share (timed run)."""
+    cart, joint, _ = _run(program, robot, cycles, options, timed=False)
+    out = {"cartesian": _stats(cart), "joint": _stats(joint)}
     if cart:
-        out["cartesian"]["ik_share"] = ik_in_cart / sum(cart)
-        out["cartesian"]["ik_mean_us"] = ik_in_cart / len(cart) * 1e6
+        cart_t, _, ik = _run(program, robot, cycles, options, timed=True)
+        out["cartesian"]["ik_share"] = ik / sum(cart_t)
+        out["cartesian"]["ik_mean_us"] = ik / len(cart_t) * 1e6
     return out
 
 
@@ -79,22 +98,27 @@ def main(argv=None) -> int:
     ap.add_argument("program", nargs="?", default=str(DEMO_PROGRAM))
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--sync", choices=("path", "phase"), default="path")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds to run and print (default 1)")
     args = ap.parse_args(argv)
+    if args.cycles < 1 or args.repeat < 1:
+        print("error: --cycles and --repeat must be at least 1", file=sys.stderr)
+        return 2
     try:
         program = load_program(args.program)
         robot = robots.load(program.robot)
     except (ProgramError, robots.RobotError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    res = measure(program, robot, args.cycles, RunnerOptions(sync=args.sync))
-    for kind, s in res.items():
-        if not s.get("cycles"):
-            continue
-        line = (f"{kind:9s} {s['cycles']:6d} cycles: mean {s['mean_us']:.0f} µs, median {s['median_us']:.0f} µs, "
-                f"p99 {s['p99_us']:.0f} µs, max {s['max_us']:.0f} µs")
-        if "ik_share" in s:
-            line += f"; IK {s['ik_mean_us']:.0f} µs per cycle ({100 * s['ik_share']:.0f} %)"
-        print(line)
+    for _ in range(args.repeat):
+        res = measure(program, robot, args.cycles, RunnerOptions(sync=args.sync))
+        for kind, s in res.items():
+            if not s.get("cycles"):
+                continue
+            line = (f"{kind:9s} {s['cycles']:6d} cycles: mean {s['mean_us']:.0f} µs, median {s['median_us']:.1f} µs, "
+                    f"p99 {s['p99_us']:.0f} µs, max {s['max_us']:.0f} µs")
+            if "ik_share" in s:
+                line += f"; IK {s['ik_mean_us']:.1f} µs per cycle ({100 * s['ik_share']:.0f} %)"
+            print(line)
     return 0
 
 

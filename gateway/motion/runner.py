@@ -709,21 +709,23 @@ class MotionRunner:
         """The command q against the joint ranges and the speed (and, if asked, the acceleration) the step
         from the last commands implies; the joint most past its limit is named. Scalar loops: six joints."""
         ql, prev = q.tolist(), self._q.tolist()
-        j, worst = 0, -math.inf
-        for i, (v, (lo, hi, _, _)) in enumerate(zip(ql, self._limits)):
-            past = max(lo - v, v - hi)
+        dt = self.cycle
+        # one pass: the joint most past its range (first of equals, as argmax) and the one most over its speed
+        j, worst, k, fastest = 0, -math.inf, 0, -math.inf
+        for i, (v, v0, (lo, hi, vmax, _)) in enumerate(zip(ql, prev, self._limits)):
+            past = lo - v
+            if v - hi > past:
+                past = v - hi
             if past > worst:
                 j, worst = i, past
+            over = abs(v - v0) / dt / vmax
+            if over > fastest:
+                k, fastest = i, over
         if worst > 1e-9:
             lo, hi = self._limits[j][:2]
             return (f"J{j + 1} command {math.degrees(ql[j]):.2f}° outside its range "
                     f"{math.degrees(lo):.1f}°..{math.degrees(hi):.1f}°")
-        dt = self.cycle
-        j, worst = 0, -math.inf
-        for i, (v, v0, (_, _, vmax, _)) in enumerate(zip(ql, prev, self._limits)):
-            over = abs(v - v0) / dt / vmax
-            if over > worst:
-                j, worst = i, over
+        j, worst = k, fastest
         if worst > 1.0 + self.options.speed_tolerance:
             return (f"J{j + 1} speed {math.degrees(abs(ql[j] - prev[j]) / dt):.1f}°/s over its limit "
                     f"{math.degrees(self._limits[j][2]):.1f}°/s")

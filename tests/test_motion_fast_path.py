@@ -1,0 +1,151 @@
+"""The per-cycle fast paths of the motion code give what the plain formulas give.
+
+Path.state() (floats) against derivs/rotation/rot_rates combined with numpy as the runner used to; the
+runner's scalar joint checks against the same checks written with numpy; the command built without the
+dataclass __init__ has every field and stays frozen.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import robots
+from gateway.motion import parse_program, so3
+from gateway.motion.paths import ArcPath, BlendPath, LinePath, SubPath
+from gateway.motion.runner import CycleCommand, MotionRunner, RunnerOptions
+
+ROBOT = robots.load("weld6")
+
+
+def reference_state(path, s, sd, sdd):
+    p, dp, ddp = path.derivs(s)
+    w1, w2 = path.rot_rates(s)
+    return (p, path.rotation(s), dp * sd, w1 * sd, dp * sdd + ddp * (sd * sd), w1 * sdd + w2 * (sd * sd))
+
+
+def paths():
+    R0 = so3.rpy_to_matrix([math.pi, -0.4, 0.1])
+    R1 = so3.rpy_to_matrix([math.pi - 0.3, -0.2, 0.6])
+    p0, p1 = np.array([1.1, -0.15, 0.405]), np.array([1.2, 0.05, 0.43])
+    line = LinePath(p0, R0, p1, R1)
+    arc = ArcPath(p0, np.array([1.13, -0.1, 0.405]), np.array([1.14, -0.05, 0.405]), R0, R1)
+    u1 = (p1 - p0) / np.linalg.norm(p1 - p0)
+    u2 = np.array([0.0, 1.0, 0.0])
+    W = so3.log3(R0.T @ R1)
+    blend = BlendPath(p1, u1, u2, 0.01, R1, -0.05 * W, 0.4 * W, 0.05 * W, 0.4 * W)
+    return {
+        "line": line,
+        "line without rotation": LinePath(p0, R0, p1, R0),
+        "line by angle": LinePath(p0, R0, p0 + 1e-4, R1, by_angle=True),
+        "arc": arc,
+        "arc without rotation": ArcPath(p0, np.array([1.13, -0.1, 0.405]), np.array([1.14, -0.05, 0.405]), R0, R0),
+        "blend": blend,
+        "blend without rotation": BlendPath(p1, u1, u2, 0.01, R1, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)),
+        "sub-path of a line": SubPath(line, 0.01, line.S - 0.02),
+        "sub-path of an arc": SubPath(arc, 0.005, arc.S),
+    }
+
+
+@pytest.mark.parametrize("name", list(paths()))
+def test_state_is_the_derivatives_combined(name):
+    path = paths()[name]
+    rng = np.random.default_rng(len(name))
+    for s in np.concatenate([[0.0, path.S], rng.uniform(0.0, path.S, 40)]):
+        sd, sdd = rng.uniform(0.0, 0.3), rng.uniform(-2.0, 2.0)
+        got = path.state(float(s), sd, sdd)
+        want = reference_state(path, float(s), sd, sdd)
+        for g, w in zip(got, want):
+            # the same floats: only the sign of a zero may differ where a vanishing term was dropped
+            assert np.array_equal(np.asarray(g, dtype=float), w), (name, s, g, w)
+        assert isinstance(got[1], np.ndarray) and got[1].shape == (3, 3)
+        assert all(isinstance(x, list) and len(x) == 3 for i, x in enumerate(got) if i != 1)
+
+
+@pytest.mark.parametrize("name", list(paths()))
+def test_state_rotation_is_a_fresh_array(name):
+    path = paths()[name]
+    a = path.state(0.0, 0.1, 0.0)[1]
+    before = np.array(path.rotation(0.0))
+    a[:] = 0.0                          # a pose may own it (and freeze it): the path must not share it
+    assert np.array_equal(path.rotation(0.0), before)
+
+
+PROGRAM = """\
+program: t
+robot: weld6
+defaults:
+  linear: {velocity: 250, acceleration: 2000, jerk: 20000}
+  angular: {velocity: 90, acceleration: 360, jerk: 3600}
+  joint_speed: 50
+instructions:
+  - MOVJ: {joints: [0, 10, 0, 0, -80, 0]}
+  - MOVL: {pose: {xyz: [1100, -150, 500], rpy: [180, -25, 180]}, speed: 100}
+"""
+
+
+def reference_check(q, q1, q2, dt, speed_tolerance, accel_check):
+    """The joint checks with numpy (argmax: the first of equals), as the runner wrote them before."""
+    past = np.maximum(ROBOT.q_min - q, q - ROBOT.q_max)
+    j = int(np.argmax(past))
+    if past[j] > 1e-9:
+        return (f"J{j + 1} command {math.degrees(q[j]):.2f}° outside its range "
+                f"{math.degrees(ROBOT.q_min[j]):.1f}°..{math.degrees(ROBOT.q_max[j]):.1f}°")
+    speed = np.abs(q - q1) / dt
+    over = speed / ROBOT.v_max
+    j = int(np.argmax(over))
+    if over[j] > 1.0 + speed_tolerance:
+        return f"J{j + 1} speed {math.degrees(speed[j]):.1f}°/s over its limit {math.degrees(ROBOT.v_max[j]):.1f}°/s"
+    if accel_check is not None:
+        acc = np.abs(q - 2.0 * q1 + q2) / dt ** 2
+        over = acc / ROBOT.a_max
+        j = int(np.argmax(over))
+        if over[j] > accel_check * (1.0 + speed_tolerance):
+            return (f"J{j + 1} acceleration {math.degrees(acc[j]):.0f}°/s² over {accel_check:g} × its limit "
+                    f"{math.degrees(ROBOT.a_max[j]):.0f}°/s²")
+    return None
+
+
+@pytest.mark.parametrize("accel_check", [None, 1.0])
+def test_joint_checks_name_the_joint_the_numpy_checks_name(accel_check):
+    program = parse_program(PROGRAM, "t.yaml")
+    runner = MotionRunner(ROBOT, program, 1e-3, RunnerOptions(accel_check=accel_check))
+    runner.start(ROBOT.q_home)
+    rng = np.random.default_rng(21)
+    messages = set()
+    for _ in range(3000):
+        q2 = rng.uniform(ROBOT.q_min, ROBOT.q_max)
+        q1 = np.clip(q2 + ROBOT.v_max * 1e-3 * rng.uniform(-1.0, 1.0, ROBOT.n), ROBOT.q_min, ROBOT.q_max)
+        if rng.uniform() < 0.5:   # a step near the speed limit
+            step = ROBOT.v_max * 1e-3 * rng.uniform(-1.2, 1.2, ROBOT.n) * (rng.uniform(size=ROBOT.n) < 0.3)
+        else:                     # the previous step again, changed by about the acceleration limit
+            step = (q1 - q2) + ROBOT.a_max * 1e-6 * rng.uniform(-1.2, 1.2, ROBOT.n)
+        q = q1 + step
+        if rng.uniform() < 0.2:   # past a range end
+            j = rng.integers(ROBOT.n)
+            q[j] = (ROBOT.q_max[j] if rng.uniform() < 0.5 else ROBOT.q_min[j]) + rng.normal(0.0, 1e-3)
+        runner._q, runner._q_hist = q1, (q2, q2)
+        got = runner._check_joints(q)
+        assert got == reference_check(q, q1, q2, 1e-3, runner.options.speed_tolerance, accel_check)
+        messages.add(got.split()[1] if got else None)
+    assert {"command", "speed", None} <= messages
+    assert ("acceleration" in messages) == (accel_check is not None)
+
+
+def test_commands_have_every_field_and_stay_frozen():
+    program = parse_program(PROGRAM, "t.yaml")
+    runner = MotionRunner(ROBOT, program, 1e-3)
+    runner.start(ROBOT.q_home)
+    names = {f.name for f in dataclasses.fields(CycleCommand)}
+    segments = set()
+    while True:
+        cmd = runner.step()
+        assert set(vars(cmd)) == names
+        segments.add(cmd.segment)
+        if cmd.done:
+            break
+    assert {"joint", "line", ""} <= segments
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cmd.t = 0.0
+    target = robots.Pose.from_xyz_rpy([1.1, -0.15, 0.5], np.radians([180, -25, 180]))
+    assert cmd.stop_reason is None and cmd.pose.isclose(target, 1e-9, 1e-9)
