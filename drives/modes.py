@@ -40,12 +40,19 @@ class ProfileGenerator:
         self.acceleration = 0.0
         self.active = False
         self.finished = True
+        self._then = None          # a velocity ramp's second leg after a reversal through zero
+
+    def set_cycle(self, cycle: float) -> None:
+        self.cycle = cycle
+        self._otg.delta_time = cycle
 
     def reset(self, position: float, velocity: float = 0.0) -> None:
         self.position, self.velocity, self.acceleration = position, velocity, 0.0
         self.active, self.finished = False, True
+        self._then = None
 
     def move_to(self, target: float, v_max: float, a_max: float, d_max: float, j_max: float = math.inf) -> None:
+        self._then = None
         inp = self._inp
         inp.control_interface = ControlInterface.Position
         inp.target_position = [target]
@@ -53,12 +60,28 @@ class ProfileGenerator:
         self._limits(v_max, a_max, d_max, j_max)
         self.active, self.finished = True, False
 
+    @property
+    def target_velocity(self) -> float | None:
+        """The speed a velocity ramp is heading for (after a stop through zero, if it crosses)."""
+        if self._inp.control_interface is not ControlInterface.Velocity:
+            return None
+        return self._then[0] if self._then is not None else self._inp.target_velocity[0]
+
     def ramp_to_velocity(self, target: float, a_max: float, d_max: float, j_max: float = math.inf) -> None:
+        """Ramp the speed to ``target``: ``a_max`` while |v| grows, ``d_max`` while it shrinks, in either
+        direction (CiA 402's profile acceleration and deceleration). A reversal stops first, then speeds up."""
+        self._then = None
+        if self.velocity * target < 0.0:
+            self._then = (target, a_max, d_max, j_max)
+            target = 0.0
         inp = self._inp
         inp.control_interface = ControlInterface.Velocity
         inp.target_velocity = [target]
         inp.target_acceleration = [0.0]
-        self._limits(max(abs(target), abs(self.velocity), 1e-9), a_max, d_max, j_max)
+        negative = target < 0.0 or (target == 0.0 and self.velocity < 0.0)
+        # Ruckig's limits are signed: on the negative side "max_acceleration" is what slows the axis down
+        up, down = (d_max, a_max) if negative else (a_max, d_max)
+        self._limits(max(abs(target), abs(self.velocity), 1e-9), up, down, j_max)
         self.active, self.finished = True, False
 
     def _limits(self, v_max: float, a_max: float, d_max: float, j_max: float) -> None:
@@ -93,6 +116,11 @@ class ProfileGenerator:
         self.position, self.velocity, self.acceleration = (out.new_position[0], out.new_velocity[0],
                                                            out.new_acceleration[0])
         if result is Result.Finished:
+            if self._then is not None:                  # stopped on the way through zero: now the other way
+                target, a_max, d_max, j_max = self._then
+                self.velocity = self.acceleration = 0.0     # at rest, exactly (not a few 1e-15 on)
+                self.ramp_to_velocity(target, a_max, d_max, j_max)
+                return
             self.finished = True
             if inp.control_interface is ControlInterface.Position:
                 self.position, self.velocity, self.acceleration = inp.target_position[0], 0.0, 0.0

@@ -71,6 +71,9 @@ class ServoDrive:
         self._pp_pending = None                                 # a buffered PP set-point (motor rad)
         self._ack = False                                       # PP set-point acknowledge (bit 12)
         self._reached_for = 0
+        self._at_speed_for = 0                                  # PV: cycles at the target speed
+        self._halted = False                                    # PP: bit 8 stopped the profile
+        self._probe = None                                      # HM: (switch, link, encoder) of the last cycle
         self.fault_code = 0
         self.faults: list[tuple[float, int, str]] = []          # (plant time, EMCY code, why) for the record
         self._fault_reset_pulse = False
@@ -198,6 +201,9 @@ class ServoDrive:
         inp[IN_LOAD_INERTIA] = inertia
 
     def step(self, h: float) -> None:
+        if h != self.cycle:                     # the master changed 0x1006: the generators follow the plant
+            self.cycle = h
+            self.profile.set_cycle(h)
         self.fmu.step(h)
         self.out = self.fmu.outputs.tolist()    # Python floats: numpy scalars cost ~10x per operation here
         if self._fault_reset_pulse:
@@ -244,6 +250,7 @@ class ServoDrive:
                 and not self._last_cw & CW_NEW_SET_POINT:
             out = self.out
             self.homing.start(self.dev.values[(0x6098, 0)], self._home_switch(), int(out[OUT_INDEX_COUNT]))
+            self._probe = None
         self._last_cw = cw
         # the state machine answers at once, not at the next SYNC: a master polling 0x6041 by SDO between
         # SYNCs (or before the first) sees the new state, as on a drive whose firmware runs on its own clock
@@ -260,6 +267,7 @@ class ServoDrive:
         self._mode = Mode(mode) if mode in VALID_MODES else Mode.NONE
         self._csp_prev = None
         self._pp_target = self._pp_pending = None
+        self._halted = False
         self.homing = Homing()
         if self.psm.follows_command:
             self._take_over()
@@ -375,18 +383,21 @@ class ServoDrive:
         v = self.dev.values
         g = self.profile
         if cw & CW_HALT:
-            if g.active and g.velocity != 0.0:
-                self._ramp_down(self._halt_ramp())
-        elif self._pp_target is not None and not g.active and g.position != self._pp_target:
-            self._pp_start(self._pp_target)                    # halt released: carry on to the target
+            if not self._halted and not g.finished:
+                self._ramp_down(self._halt_ramp())             # once: the ramp runs on from here
+            self._halted = True
+        elif self._halted:
+            self._halted = False
+            if self._pp_target is not None and g.position != self._pp_target:
+                self._pp_start(self._pp_target)                # halt released: carry on to the target
         g.step()
         self._position(g.position)
         if g.finished and self._pp_pending is not None and not cw & CW_HALT:
             target, self._pp_pending = self._pp_pending, None
             self._pp_start(target)
         window = v[(0x6067, 0)] / self._k_motor
-        if self._pp_target is not None and g.finished and abs(self.out[OUT_POSITION_ACTUAL]
-                                                              - self._pp_target) <= window:
+        goal = self._pp_target if self._pp_target is not None else g.position   # no set-point yet: standing
+        if g.finished and abs(self.out[OUT_POSITION_ACTUAL] - goal) <= window:
             self._reached_for += 1
         else:
             self._reached_for = 0
@@ -396,10 +407,16 @@ class ServoDrive:
         g = self.profile
         k = self._k_motor
         target = 0.0 if cw & CW_HALT else v[(0x60FF, 0)] / k
-        if not g.active or g._inp.target_velocity[0] != target:
+        if not g.active or g.target_velocity != target:
             g.ramp_to_velocity(target, v[(0x6083, 0)] / k, v[(0x6084, 0)] / k)
         g.step()
         self._position(g.position)
+        # target reached: the actual speed inside the velocity window 0x606D for 0x606E
+        window = v[(0x606D, 0)] / k
+        if abs(self.out[OUT_VELOCITY_ACTUAL] - target) <= window:
+            self._at_speed_for += 1
+        else:
+            self._at_speed_for = 0
 
     def _homing_step(self, cw: int) -> None:
         h = self.homing
@@ -409,15 +426,15 @@ class ServoDrive:
         out = self.out
         if cw & CW_HALT and h.running:
             h.abort("halted")
+        switch = self._home_switch()
         if h.phase == "switch" or h.phase == "index":
-            h.update(self._home_switch(), int(out[OUT_INDEX_COUNT]), out[OUT_INDEX_LATCH_POSITION],
-                     out[OUT_POSITION_ACTUAL])
+            h.update(switch, int(out[OUT_INDEX_COUNT]), out[OUT_INDEX_LATCH_POSITION], self._switch_latch(switch))
             speed = (v[(0x6099, 1)] if h.phase == "switch" else v[(0x6099, 2)]) / k
             target = h.direction * speed if h.running and h.phase != "stopping" else 0.0
-            if not g.active or g._inp.target_velocity[0] != target:
+            if not g.active or g.target_velocity != target:
                 g.ramp_to_velocity(target, v[(0x609A, 0)] / k, v[(0x609A, 0)] / k)
         elif h.phase == "stopping":
-            if not g.active or g._inp.target_velocity[0] != 0.0:
+            if not g.active or g.target_velocity != 0.0:
                 g.ramp_to_velocity(0.0, v[(0x609A, 0)] / k, v[(0x609A, 0)] / k)
             if g.finished:
                 h.stopped()
@@ -427,8 +444,20 @@ class ServoDrive:
             # the home position takes the value of 0x607C (home offset)
             self._shift = v[(0x607C, 0)] - int(round(h.home_motor_position * k))
             h.home_motor_position = None
+        self._probe = (switch, out[OUT_LINK_POSITION], out[OUT_POSITION_ACTUAL])
         g.step()
         self._position(g.position)
+
+    def _switch_latch(self, switch: bool) -> float:
+        """Motor rad: the encoder position when the home switch changed state, latched as a drive's
+        touch-probe input does (not at the cycle that first sees it), interpolated on the link's path."""
+        out = self.out
+        if self._probe is None or self._probe[0] == switch:
+            return out[OUT_POSITION_ACTUAL]
+        _, link0, actual0 = self._probe
+        link1 = out[OUT_LINK_POSITION]
+        f = (self.model.home_switch - link0) / (link1 - link0) if link1 != link0 else 1.0
+        return actual0 + min(max(f, 0.0), 1.0) * (out[OUT_POSITION_ACTUAL] - actual0)
 
     def _home_switch(self) -> bool:
         return self.out[OUT_LINK_POSITION] >= self.model.home_switch
@@ -569,11 +598,10 @@ class ServoDrive:
         elif mode == PP:
             if self._ack:
                 sw |= SW_OMS12
-            if self._reached_for >= max(1, self.dev.values[(0x6068, 0)]):
+            if self._reached_for >= self._window_cycles(0x6068):
                 sw |= SW_TARGET_REACHED
         elif mode == PV:
-            g = self.profile
-            if g.finished:
+            if self._at_speed_for >= self._window_cycles(0x606E):
                 sw |= SW_TARGET_REACHED
             if abs(out[OUT_VELOCITY_ACTUAL]) * self._k_motor <= self.dev.values[(0x606D, 0)]:
                 sw |= SW_OMS12                                   # speed = 0
@@ -586,6 +614,10 @@ class ServoDrive:
             elif h.phase == "idle":
                 sw |= SW_TARGET_REACHED
         return sw
+
+    def _window_cycles(self, index: int) -> int:
+        """A window time object (ms) in whole cycles, at least one."""
+        return max(1, math.ceil(self.dev.values[(index, 0)] * 1e-3 / self.cycle - 1e-9))
 
     # ---- for tests and the plant's record -----------------------------------------------------------------
     @property
