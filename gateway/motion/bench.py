@@ -1,17 +1,19 @@
 """Per-cycle cost of MotionRunner.step() on a program, with the share spent in IK.
 
-    python -m gateway.motion.bench [program.yaml] [--cycles N] [--sync path|phase] [--repeat K]
+    python -m gateway.motion.bench [program.yaml] [--cycles N] [--sync path|phase] [--repeat K] [--correction MM]
 
 Runs the program (default: the demo) offline at 1 ms for up to N cycles and prints the wall time per
 step (mean, median, 99th percentile) over the Cartesian and the joint cycles, and how much of a
 Cartesian cycle the robot's IK takes. The step times come from a run without the IK timer (it costs
 about a microsecond a call itself); the IK figures from a second run with it. --repeat K prints K
-rounds: the machine is shared, so compare medians over several. A benchmark, not a test: figures
-depend on the machine.
+rounds: the machine is shared, so compare medians over several. --correction MM feeds a seam-tracking
+correction every cycle with the arc on (a 0.5 Hz sine of MM millimetres, lateral and height, with its
+velocity), as a tracked weld does. A benchmark, not a test: figures depend on the machine.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -53,7 +55,14 @@ def _stats(xs) -> dict:
             "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
 
 
-def _run(program, robot, cycles: int, options: RunnerOptions, timed: bool):
+def _sine_correction(amplitude: float, t: float):
+    """Offset (m) and its velocity (m/s) of a 0.5 Hz sine along y and z in the world."""
+    w = math.pi
+    a, b = amplitude * math.sin(w * t), amplitude * w * math.cos(w * t)
+    return np.array([0.0, a, 0.5 * a]), np.array([0.0, b, 0.5 * b])
+
+
+def _run(program, robot, cycles: int, options: RunnerOptions, timed: bool, correction: float = 0.0):
     """Step times (s) of the Cartesian and the joint cycles, and the IK time spent in the Cartesian ones."""
     runner = MotionRunner(robot, program, 1e-3, options)
     runner.start(robot.q_home)
@@ -65,10 +74,13 @@ def _run(program, robot, cycles: int, options: RunnerOptions, timed: bool):
     cart, joint = [], []
     ik_in_cart = 0.0
     clock = time.perf_counter
-    for _ in range(cycles):
+    cmd = None
+    for k in range(cycles):
+        corr = _sine_correction(correction, k * runner.cycle) if correction and cmd is not None and cmd.arc_on \
+            else None
         before = sum(t.ik_time for t in kins.values()) if timed else 0.0
         t0 = clock()
-        cmd = runner.step()
+        cmd = runner.step(corr)
         dt = clock() - t0
         if cmd.done:
             break
@@ -81,13 +93,14 @@ def _run(program, robot, cycles: int, options: RunnerOptions, timed: bool):
     return cart, joint, ik_in_cart
 
 
-def measure(program, robot, cycles: int, options: RunnerOptions) -> dict:
+def measure(program, robot, cycles: int, options: RunnerOptions, correction: float = 0.0) -> dict:
     """{"cartesian": stats, "joint": stats}; stats: cycles, mean_us, median_us, p99_us, max_us (untimed run)
-    and for the Cartesian cycles ik_mean_us, ik_share (timed run)."""
-    cart, joint, _ = _run(program, robot, cycles, options, timed=False)
+    and for the Cartesian cycles ik_mean_us, ik_share (timed run). correction: amplitude (m) of the sine
+    correction fed with the arc on, 0 for none."""
+    cart, joint, _ = _run(program, robot, cycles, options, timed=False, correction=correction)
     out = {"cartesian": _stats(cart), "joint": _stats(joint)}
     if cart:
-        cart_t, _, ik = _run(program, robot, cycles, options, timed=True)
+        cart_t, _, ik = _run(program, robot, cycles, options, timed=True, correction=correction)
         out["cartesian"]["ik_share"] = ik / sum(cart_t)
         out["cartesian"]["ik_mean_us"] = ik / len(cart_t) * 1e6
     return out
@@ -99,9 +112,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--sync", choices=("path", "phase"), default="path")
     ap.add_argument("--repeat", type=int, default=1, help="rounds to run and print (default 1)")
+    ap.add_argument("--correction", type=float, default=0.0, metavar="MM",
+                    help="amplitude (mm) of a sine tracking correction fed with the arc on (default 0: none)")
     args = ap.parse_args(argv)
     if args.cycles < 1 or args.repeat < 1:
         print("error: --cycles and --repeat must be at least 1", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.correction) and 0.0 <= args.correction <= 10.0):
+        print(f"error: --correction {args.correction:g} mm: expected 0 to 10 mm", file=sys.stderr)
         return 2
     try:
         program = load_program(args.program)
@@ -110,7 +128,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for _ in range(args.repeat):
-        res = measure(program, robot, args.cycles, RunnerOptions(sync=args.sync))
+        res = measure(program, robot, args.cycles, RunnerOptions(sync=args.sync), args.correction * 1e-3)
         for kind, s in res.items():
             if not s.get("cycles"):
                 continue

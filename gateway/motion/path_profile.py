@@ -89,10 +89,14 @@ class PathState:
 
 
 class _Piece:
-    __slots__ = ("t0", "traj", "index", "brake", "u0", "v_out")
+    __slots__ = ("t0", "traj", "index", "brake", "u0", "v_out", "duration", "t1", "last")
 
-    def __init__(self, t0, traj, index, brake=False, u0=0.0, v_out=0.0):
+    def __init__(self, t0, traj, index, brake=False, u0=0.0, v_out=0.0, last=False):
         self.t0, self.traj, self.index, self.brake, self.u0, self.v_out = t0, traj, index, brake, u0, v_out
+        # read every cycle: kept as floats rather than asked of the trajectory each time
+        self.duration = traj.duration
+        self.t1 = t0 + self.duration
+        self.last = brake or last          # nothing is planned after it
 
 
 class PathMotion:
@@ -166,7 +170,7 @@ class PathMotion:
             fits = vt is not None and s1 + velocity_change_distance(lim.velocity, vt, lim.acceleration,
                                                                     lim.jerk) <= 0.999 * seg.path.S
             if fits:
-                self._pieces.append(_Piece(t0, slow, i, v_out=lim.velocity))
+                self._pieces.append(_Piece(t0, slow, i, v_out=lim.velocity, last=self._is_last(i)))
                 t0, s0, v0, a0 = t0 + slow.duration, s1, lim.velocity, 0.0
             else:
                 lim = lim.with_velocity(v_peak * (1 + 1e-9))    # no room to slow down here: keep the speed
@@ -175,15 +179,18 @@ class PathMotion:
         lo, hi = traj.position_extrema[0].min, traj.position_extrema[0].max
         if lo < s0 - 1e-9 * max(1.0, seg.path.S) or hi > seg.path.S * (1 + 1e-9) + _EPS_S:
             raise RuntimeError(f"path profile leaves its segment ([{lo}, {hi}] outside [{s0}, {seg.path.S}])")
-        self._pieces.append(_Piece(t0, traj, i, v_out=vt))
+        self._pieces.append(_Piece(t0, traj, i, v_out=vt, last=self._is_last(i)))
+
+    def _is_last(self, i: int) -> bool:
+        return i == len(self.chain.segments) - 1
 
     # --- evaluation
     def _piece_at(self, t: float) -> _Piece:
         while True:
             last = self._pieces[-1]
-            if t <= last.t0 + last.traj.duration or last.brake or last.index == len(self.chain.segments) - 1:
+            if t <= last.t1 or last.last:
                 break
-            self._plan_segment(last.index + 1, last.t0 + last.traj.duration, 0.0, last.v_out, 0.0)
+            self._plan_segment(last.index + 1, last.t1, 0.0, last.v_out, 0.0)
         for piece in reversed(self._pieces):
             if piece.t0 <= t:
                 return piece
@@ -191,7 +198,7 @@ class PathMotion:
 
     def sample(self, t: float) -> PathState:
         piece = self._piece_at(t)
-        tau = min(max(t - piece.t0, 0.0), piece.traj.duration)
+        tau = min(max(t - piece.t0, 0.0), piece.duration)
         (p,), (v,), (a,) = piece.traj.at_time(tau)
         if piece.brake:
             u = p
@@ -201,15 +208,14 @@ class PathMotion:
 
     def finished(self, t: float) -> bool:
         piece = self._piece_at(t)
-        last_segment = piece.brake or piece.index == len(self.chain.segments) - 1
-        return last_segment and t >= piece.t0 + piece.traj.duration
+        return piece.last and t >= piece.t1
 
     @property
     def end_time(self):
         """End of the plan if it is complete (last segment or brake planned), else None."""
         last = self._pieces[-1]
-        if last.brake or last.index == len(self.chain.segments) - 1:
-            return last.t0 + last.traj.duration
+        if last.last:
+            return last.t1
         return None
 
     # --- online changes, always from the state at a time already commanded

@@ -640,16 +640,19 @@ class MotionRunner:
             c, cd = self._corr_brake_at(t)
         elif tracked and correction is not None and not self._stopping:
             try:
-                c = np.asarray(correction[0], dtype=float).reshape(3)
-                cd = np.asarray(correction[1], dtype=float).reshape(3)
+                c = np.array(correction[0], dtype=float).reshape(3)     # copies: the caller may reuse its arrays
+                cd = np.array(correction[1], dtype=float).reshape(3)
                 applied = True
             except (TypeError, ValueError, IndexError):
                 return self._begin_failure(t_prev, t, f"{self._what()}: malformed correction {correction!r}")
-            if not (np.all(np.isfinite(c)) and np.all(np.isfinite(cd))):
-                return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
         cl, cdl = c.tolist(), cd.tolist()
-        p = [x + y for x, y in zip(sm.p, cl)]
-        v = [x + y for x, y in zip(sm.v, cdl)]
+        if applied and not all(map(math.isfinite, cl + cdl)):
+            return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
+        if any(cl) or any(cdl):
+            p = [x + y for x, y in zip(sm.p, cl)]
+            v = [x + y for x, y in zip(sm.v, cdl)]
+        else:           # no correction: adding zeros would change nothing
+            p, v = sm.p, sm.v
         if applied:
             dt = self.cycle
             a = [x + (y - z) / dt for x, y, z in zip(sm.a, cdl, self._cd.tolist())]
