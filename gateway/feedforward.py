@@ -1,12 +1,18 @@
 """Model-based feed-forward the controller adds to its CSP set-points: joint torques and gear deflection.
 
-A motor encoder does not see the reducer wind up under load, so a robot held at a commanded motor position sags
-by τ/k at the link (about 0.2 mrad on weld6's J2 at home: 0.3 mm at the torch). Industrial controllers
-compensate it from their dynamic model; so does this one: the torque the rigid-body model needs for the
-commanded motion, τ = M(q)q̈ + C(q,q̇)q̇ + g(q), goes to the drives as torque feed-forward (0x60B2), and the
-motor target is advanced by the deflection τ/k of each joint's gear. Stiffness comes from the robot
-description — the same data the plant is built from, so the compensation here is as good as the model.
+Torque: what the commanded motion needs, in link N·m, sent as torque offset (0x60B2): the rigid-body torque
+τ = M(q)q̈ + C(q,q̇)q̇ + g(q), the motor's own inertia J_m·N²·q̈ and the reducer friction N·F(N·q̇) (Stribeck
+curve, its sign smoothed through zero speed). Without the friction term a main axis trails its demand by
+~0.4 mrad while accelerating: the velocity loop's integral has to find the friction torque first.
+
+Deflection: a motor encoder does not see the reducer wind up under load, so a robot held at a commanded motor
+position sags by τ/k at the link (about 0.2 mrad on weld6's J2 at home: 0.3 mm at the torch). The motor target
+is advanced by the rigid-body torque over the gear stiffness (friction and rotor inertia act before the gear).
+
+Industrial controllers do both from their dynamic model; so does this one, with the robot description's data —
+the same data the plant is built from, so the compensation here is as good as the model.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,14 +20,35 @@ from dataclasses import dataclass
 import numpy as np
 
 
+FRICTION_SMOOTHING = 0.01      # rad/s at the motor: the friction's sign goes through zero as tanh(ω / this)
+
+
 @dataclass(frozen=True)
 class FeedForwardModel:
-    """What the compensation uses: per-joint gear stiffness (N·m/rad, link side). Constant."""
-    stiffness: np.ndarray
+    """What the compensation uses, per joint (link side unless said). Constant."""
+    stiffness: np.ndarray         # N·m/rad
+    gear: np.ndarray              # motor turns per link turn
+    rotor_inertia: np.ndarray     # kg·m², motor side
+    coulomb: np.ndarray           # N·m, motor side
+    static: np.ndarray
+    stribeck: np.ndarray          # rad/s, motor side
+    viscous: np.ndarray           # N·m·s/rad, motor side
 
     @classmethod
     def of(cls, robot) -> "FeedForwardModel":
-        return cls(np.array([d.gear_stiffness for d in robot.drives], dtype=float))
+        ds = robot.drives
+        a = lambda f: np.array([f(d) for d in ds], dtype=float)
+        return cls(a(lambda d: d.gear_stiffness), a(lambda d: d.gear_ratio), a(lambda d: d.motor.rotor_inertia),
+                   a(lambda d: d.friction.coulomb), a(lambda d: d.friction.static),
+                   a(lambda d: d.friction.stribeck_velocity), a(lambda d: d.friction.viscous))
+
+    def motor_side(self, qd, qdd) -> np.ndarray:
+        """Link N·m the motor spends on its own inertia and the reducer friction."""
+        n = self.gear
+        w = n * qd
+        friction = np.tanh(w / FRICTION_SMOOTHING) * (self.coulomb + (self.static - self.coulomb)
+                                                       * np.exp(-(w / self.stribeck) ** 2)) + self.viscous * w
+        return n * (self.rotor_inertia * n * qdd + friction)
 
 
 class FeedForward:
@@ -39,7 +66,9 @@ class FeedForward:
         tau = self.dyn.rnea(q, qd, qdd)
         self.tau = tau
         target = q + tau / self.model.stiffness if self.deflection_on else np.asarray(q, dtype=float)
-        return target, (tau if self.torque_on else np.zeros_like(tau))
+        if not self.torque_on:
+            return target, np.zeros_like(tau)
+        return target, tau + self.model.motor_side(np.asarray(qd), np.asarray(qdd))
 
     def link_estimate(self, q_encoder, tau_link) -> np.ndarray:
         """The controller's estimate of the true link angles from encoder positions and the gear torques."""
