@@ -257,6 +257,7 @@ class BlendPath:
         self._phi = _quintic_hermite(np.asarray(phi_in, float), np.asarray(dphi_in, float),
                                      np.asarray(phi_out, float), np.asarray(dphi_out, float), self.S)
         self._rotates = bool(np.any(self._phi != 0.0))
+        self._phi_rows = self._phi.tolist()
         self.bounds = self._sampled_bounds()
 
     # --- Bézier in its own parameter λ
@@ -297,7 +298,7 @@ class BlendPath:
         return p, b1 * lp, b2 * (lp * lp) + b1 * lpp
 
     def _phi_at(self, s: float, order: int = 0) -> np.ndarray:
-        return _poly_eval(self._phi, s, order)
+        return np.array(_poly_eval_rows(self._phi_rows, s, order))
 
     def rotation(self, s: float) -> np.ndarray:
         if not self._rotates:
@@ -317,7 +318,18 @@ class BlendPath:
         return self._w1(s), (self._w1(b) - self._w1(a)) / (b - a)
 
     def state(self, s: float, sd: float, sdd: float):
-        return _state_from(self, s, sd, sdd)
+        if not self._rotates:
+            return _state_from(self, s, sd, sdd)
+        # rotation() and rot_rates() share R(s) and w1(s): computed once here
+        p, dp, ddp = self.derivs(s)
+        phi = self._phi_at(s)
+        R = self.Rc @ so3.exp3(phi)
+        w1 = R @ (pin.Jexp3(phi) @ self._phi_at(s, 1))
+        h = 1e-6 * max(self.S, 1e-6)
+        a, b = max(s - h, 0.0), min(s + h, self.S)
+        w2 = (self._w1(b) - self._w1(a)) / (b - a)
+        return (p.tolist(), R, (dp * sd).tolist(), (w1 * sd).tolist(),
+                (dp * sdd + ddp * (sd * sd)).tolist(), (w1 * sdd + w2 * (sd * sd)).tolist())
 
     def _sampled_bounds(self) -> GeometryBounds:
         n = 4001
@@ -354,9 +366,15 @@ def _quintic_hermite(x0, v0, x1, v1, T):
     return np.array([c0, c1, c2, c3, c4, c5])
 
 
-def _poly_eval(c: np.ndarray, s: float, order: int) -> np.ndarray:
-    out = np.zeros(c.shape[1])
-    for k in range(order, c.shape[0]):
+def _poly_eval_rows(rows, s: float, order: int) -> list:
+    """The order-th derivative at s of the polynomial with coefficient rows (one per power, of 3 floats):
+    Σ_k perm(k, order)·c_k·s^(k − order), term by term in the order numpy would add them, on floats."""
+    o0 = o1 = o2 = 0.0
+    for k in range(order, len(rows)):
         coef = math.perm(k, order)
-        out = out + coef * c[k] * s ** (k - order)
-    return out
+        sp = s ** (k - order)
+        c0, c1, c2 = rows[k]
+        o0 = o0 + coef * c0 * sp
+        o1 = o1 + coef * c1 * sp
+        o2 = o2 + coef * c2 * sp
+    return [o0, o1, o2]
