@@ -229,11 +229,10 @@ class Rig:
                     moves_seen += 1
             progress.update(master.t)
             if cmd.done:
-                tail += 1
-                if cmd.stop_reason is not None:
+                if tail == 0 and cmd.stop_reason is not None:
                     self._event(f"stop: {cmd.stop_reason}")
-                    return cmd.stop_reason
-                if tail >= opt.extra_cycles:
+                tail += 1
+                if tail >= opt.extra_cycles:      # held at rest a while: settled, last frames in
                     break
         progress.close()
         if rec is not None:
@@ -241,8 +240,8 @@ class Rig:
                 rec.move(move)
         if master.stop_reason is not None:
             return master.stop_reason
-        master.disable()
-        return None
+        master.disable()                          # brakes in, as a cell does at the end of a program
+        return cmd.stop_reason
 
     def _summary(self, stop_reason, sim: float, wall: float) -> dict:
         m = self.master
