@@ -136,27 +136,32 @@ def limits(model: LoopModel, rules: Rules) -> tuple[float, str]:
     by_current = model.current_bw / rules.current_ratio
     if by_gear <= by_current:
         return by_gear, (f"{rules.antiresonance_fraction:g} × the gear's anti-resonance "
-                         f"{model.train.antiresonance:.1f} Hz (link load {model.train.load_inertia_link:.3g} kg·m², "
-                         f"gear stiffness {model.train.stiffness:.3g} N·m/rad)")
+                         f"{model.train.antiresonance:.1f} Hz with the identified link load "
+                         f"{model.train.load_inertia_link:.3g} kg·m² on {model.train.stiffness:.3g} N·m/rad")
     return by_current, f"the current loop's {model.current_bw:g} Hz / {rules.current_ratio:g}"
+
+
+def check_measurable(target: float, cycle: float, rules: Rules = Rules()) -> None:
+    """UnreachableTarget when ``target`` [Hz] is no bandwidth or one too fast to verify from one TPDO per cycle."""
+    if not (math.isfinite(target) and target > 0):
+        raise UnreachableTarget(f"target bandwidth {target!r} Hz must be a positive number")
+    measurable = 1.0 / (rules.samples_per_period * cycle)
+    if target > measurable:
+        raise UnreachableTarget(f"target bandwidth {target:g} Hz cannot be verified from one TPDO per "
+                                f"{cycle * 1e3:g} ms cycle (at most {measurable:g} Hz, "
+                                f"{rules.samples_per_period:g} samples per period)")
 
 
 def design(model: LoopModel, target: float, rules: Rules = Rules(), *, correction: float = 1.0) -> Design:
     """Gains whose modelled -3 dB bandwidth is ``target`` × ``correction`` (a correction from a measurement
     of a first design: the model's error carried over), within the rules; UnreachableTarget otherwise."""
-    if not (math.isfinite(target) and target > 0):
-        raise UnreachableTarget(f"target bandwidth {target!r} Hz must be a positive number")
-    measurable = 1.0 / (rules.samples_per_period * model.cycle)
-    if target > measurable:
-        raise UnreachableTarget(f"target bandwidth {target:g} Hz cannot be verified from one TPDO per "
-                                f"{model.cycle * 1e3:g} ms cycle (at most {measurable:g} Hz, "
-                                f"{rules.samples_per_period:g} samples per period)")
+    check_measurable(target, model.cycle, rules)
     top, why = limits(model, rules)
     top_bw = model.bandwidth(model.gains_at(top, rules))
     goal = target * correction
     if not math.isfinite(top_bw) or goal > top_bw * 1.0001:
-        raise UnreachableTarget(f"target bandwidth {target:g} Hz is beyond this axis: its velocity-loop crossover "
-                                f"may be at most {top:.1f} Hz ({why}), which gives {top_bw:.1f} Hz")
+        raise UnreachableTarget(f"target bandwidth {target:g} Hz is beyond this axis: it reaches {top_bw:.1f} Hz at "
+                                f"most, its velocity-loop crossover being limited to {top:.1f} Hz = {why}")
     lo, hi = goal / 20.0, top
     if model.bandwidth(model.gains_at(lo, rules)) > goal:
         raise UnreachableTarget(f"target bandwidth {target:g} Hz is too low to tune for on this axis")
