@@ -42,7 +42,7 @@ def _drive_status(frame_id: str, n: int) -> CdrLayout:
 def _cycle_info(frame_id: str) -> CdrLayout:
     return (CdrLayout().header(frame_id).value("move", "<i4").value("kind", "u1").value("segment", "u1")
             .value("arc_on", "u1").value("path_distance", "<f8").value("late_frames", "<u4")
-            .value("compute_time", "<f8").value("frames", "<u4").value("bus_bits", "<u4")
+            .value("compute_time", "<f8").value("wall_time", "<f8").value("frames", "<u4").value("bus_bits", "<u4")
             .value("bus_bits_worst", "<u4"))
 
 
@@ -94,11 +94,10 @@ class _Block:
         return rows
 
 
-def _stamp(rows, key: str, log_ns: np.ndarray, seq: np.ndarray, stamp_ns: np.ndarray | None = None) -> None:
+def _stamp(rows, key: str, log_ns: np.ndarray, seq: np.ndarray, sec: np.ndarray, nsec: np.ndarray) -> None:
     rows[key + "|seq"] = seq
     rows[key + "|log"] = log_ns
     rows[key + "|pub"] = log_ns
-    sec, nsec = split_ns(log_ns if stamp_ns is None else stamp_ns)
     rows[key + ".sec"] = sec
     rows[key + ".nanosec"] = nsec
 
@@ -134,8 +133,9 @@ class CycleLayout:
         rows = self._block.empty(i1 - i0, self.dtype)
         s = slice(i0, i1)
         seq = np.arange(seq0, seq0 + (i1 - i0), dtype=np.uint32)
+        sec, nsec = split_ns(log_ns)
         for topic in CYCLE_TOPICS:
-            _stamp(rows, topic, log_ns, seq)
+            _stamp(rows, topic, log_ns, seq, sec, nsec)
         rows["/joint_states.position"] = c.q_act[s]
         rows["/joint_states.velocity"] = c.qd_act[s]
         rows["/joint_states.effort"] = c.tau_act[s]
@@ -162,6 +162,7 @@ class CycleLayout:
         rows["/run/cycle.path_distance"] = c.path_distance[s]
         rows["/run/cycle.late_frames"] = c.late_frames[s]
         rows["/run/cycle.compute_time"] = c.compute_time[s]
+        rows["/run/cycle.wall_time"] = c.wall[s]
         rows["/run/cycle.frames"] = c.frames[s]
         rows["/run/cycle.bus_bits"] = c.bus_bits[s]
         rows["/run/cycle.bus_bits_worst"] = c.bus_bits_worst[s]
@@ -180,7 +181,7 @@ class SeamLayout:
     def fill(self, f, i0: int, i1: int, log_ns: np.ndarray, stamp_ns: np.ndarray, seq0: int) -> np.ndarray:
         rows = self._block.empty(i1 - i0, self.dtype)
         s = slice(i0, i1)
-        _stamp(rows, "f", log_ns, np.arange(seq0, seq0 + (i1 - i0), dtype=np.uint32), stamp_ns)
+        _stamp(rows, "f", log_ns, np.arange(seq0, seq0 + (i1 - i0), dtype=np.uint32), *split_ns(stamp_ns))
         rows["f.seq"] = f.seq[s]
         rows["f.lateral"] = f.lateral[s]
         rows["f.height"] = f.height[s]

@@ -38,6 +38,7 @@ TOPICS = {
     "/diagnostics": DIAGNOSTIC_ARRAY,
     "/run/moves": MOVE_INFO,
     "/seam/truth": PATH,
+    "/seam/truth_frames": SEAM_FRAME,
 }
 CYCLE_TOPICS = ("/joint_states", "/joint_command", "/tcp/actual", "/tcp/command", "/seam/correction",
                 "/drives/status", "/run/cycle")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from types import SimpleNamespace
 from pathlib import Path
 
 import can
@@ -34,7 +35,7 @@ from .canlog import CanLog
 from .columns import Columns
 from .errors import RecordError
 from .layout import CycleLayout, SeamLayout, cia402_state
-from .mcap_writer import McapWriter, message_record
+from .mcap_writer import MESSAGE_HEADER, McapWriter, message_record
 from .messages import (
     CYCLE_TOPICS, DIAGNOSTIC_ARRAY, KINDS, MOVE_INFO, OTHER, PATH, SEGMENTS, STATE_FAULT, STATE_FAULT_REACTION,
     STATE_NAMES, TOPICS, schema_text, typestore,
@@ -44,6 +45,10 @@ from .sample import CycleSample
 
 RUN_FILES = ("can.log", "run.mcap", "metadata.yaml", "report.json")
 LEVELS = {"ok": 0, "info": 0, "warn": 1, "warning": 1, "error": 2, "fault": 2, "stale": 3}
+
+
+_WARM_MOVE = SimpleNamespace(index=0, kind="", line=None, t_start=0.0, t_end=0.0, start=robots.Pose.identity(),
+                             end=robots.Pose.identity())
 
 
 def _cycle_spec(n: int) -> dict:
@@ -146,6 +151,9 @@ class RunRecorder:
         self.truth: dict | None = None
         self.closed = False
         self.report_path: Path | None = None
+        # rosbags generates each type's serializer on first use (~10 ms): do it now, not in the cycle loop
+        self._diag_cdr(0, [(0, "", "", "", [("", "")])])
+        self._move_cdr(move_dict(_WARM_MOVE))
 
     # --- set-up ---------------------------------------------------------------------------------------------
     def _make_folder(self) -> None:
@@ -318,6 +326,16 @@ class RunRecorder:
         self.truth = truth
         if truth["world"] is not None:
             self._sparse.append((self._now_ns(), "/seam/truth", self._path_cdr(truth["world"])))
+        if truth["t"] is not None and len(truth["t"]):
+            # the true deviation as a SeamFrame at each capture time, to plot beside /seam/frames
+            m = len(truth["t"])
+            ns = self.epoch_ns + np.round(truth["t"] * 1e9).astype(np.int64)
+            cols = SimpleNamespace(seq=np.arange(m), lateral=truth["lateral"], height=truth["height"],
+                                   quality=np.ones(m), valid=np.ones(m), joint_type=np.zeros(m), gap=np.zeros(m))
+            raw = self._seam_layout.fill(cols, 0, m, ns, ns, 0).tobytes()
+            size = self._seam_layout.size
+            self._sparse += [(int(ns[i]), "/seam/truth_frames", raw[i * size + MESSAGE_HEADER:(i + 1) * size])
+                             for i in range(m)]
 
     def move(self, record) -> None:
         """A gateway.motion MoveRecord, as each move ends."""
@@ -342,7 +360,7 @@ class RunRecorder:
     def _now_ns(self) -> int:
         return self._ns(self._t_last if math.isfinite(self._t_last) else 0.0)
 
-    def _write_chunk(self) -> None:
+    def _write_chunk(self, final: bool = False) -> None:
         c, mc = self._c, self._mcap
         k0, k1 = self._chunk_row, c.n
         f0, f1 = self._chunk_frame, self._f.n
@@ -358,10 +376,18 @@ class RunRecorder:
             size = self._seam_layout.size
             sparse += [(int(log[i]), "/seam/frames", raw[i * size:(i + 1) * size]) for i in range(f1 - f0)]
             self._seq["/seam/frames"] += f1 - f0
-        for ns, topic, cdr in self._sparse:
+        # messages stamped later than this chunk's last cycle (truth at future capture times) wait for
+        # the chunk that covers their time, so each chunk's time range stays its own
+        horizon = math.inf if final else (self.epoch_ns + round(c.t[k1 - 1] * 1e9) if k1 > k0 else -math.inf)
+        later = []
+        for item in sorted(self._sparse, key=lambda x: x[0]):
+            ns, topic, cdr = item
+            if ns > horizon:
+                later.append(item)
+                continue
             sparse.append((ns, topic, message_record(self._channels[topic], self._seq[topic], ns, cdr)))
             self._seq[topic] += 1
-        self._sparse.clear()
+        self._sparse = later
         sparse.sort(key=lambda x: x[0])
 
         index: dict[int, tuple[list, list]] = {}
@@ -521,7 +547,7 @@ class RunRecorder:
             return self.folder
         self.closed = True
         wall = (time.perf_counter() - self._wall0) if self._wall0 is not None else 0.0
-        self._write_chunk()
+        self._write_chunk(final=True)
         self._mcap.finish()
         self.canlog.close()
         bagmeta.write_metadata(self.folder, self._files)

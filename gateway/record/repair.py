@@ -14,6 +14,7 @@ Used by ``hil log repair run.mcap``. In a run folder the bag's metadata.yaml is 
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,7 +126,7 @@ def _salvage(path: Path) -> _Salvaged:
             except StopIteration:
                 s.stop = "read up to the footer"
                 break
-            except (EndOfFile, RecordLengthLimitExceeded):
+            except (EndOfFile, RecordLengthLimitExceeded, struct.error):
                 s.stop = (f"cut inside a record at byte {start} of {size}" if start < size
                           else f"ends after the last whole record, at byte {size}")
                 break

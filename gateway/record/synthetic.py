@@ -148,10 +148,6 @@ def synthetic_stream(spec: SyntheticSpec = SyntheticSpec()):
             data = struct.pack("<Hi", sw[j], int(round(q_act[j] * scale))) + b"\x08\x00"
             yield "frame", (can.Message(timestamp=t + 2e-4, arbitration_id=0x180 + nodes[j], is_extended_id=False,
                                         data=data), True)
-        if k % 100 == 0:
-            for j in range(n):
-                yield "frame", (can.Message(timestamp=t + 3e-4, arbitration_id=0x700 + nodes[j],
-                                            is_extended_id=False, data=b"\x05"), True)
         if arc and k % spec.seam_period == 0:
             # the sensor looks at the seam where the torch is now (no look-ahead in this made-up rig)
             valid = bool(rng.random() > 0.05)
@@ -166,6 +162,10 @@ def synthetic_stream(spec: SyntheticSpec = SyntheticSpec()):
             yield "frame", (can.Message(timestamp=t + 2.5e-4, arbitration_id=0x18A, is_extended_id=False,
                                         data=data), True)
             yield "seam", (t + 2.5e-4, frame)
+        if k % 100 == 0:
+            for j in range(n):
+                yield "frame", (can.Message(timestamp=t + 3e-4, arbitration_id=0x700 + nodes[j],
+                                            is_extended_id=False, data=b"\x05"), True)
         # --- the cycle ------------------------------------------------------------------------------------
         yield "cycle", CycleSample(
             t=t, q_cmd=q_cmd.copy(), q_act=q_act.copy(), qd_act=qd_act, tau_act=tau, statusword=sw,
@@ -217,3 +217,18 @@ def feed(recorder, stream, limit_cycles: int | None = None) -> int:
         elif kind == "truth":
             recorder.seam_truth(item["world"], t=item["t"], lateral=item["lateral"], height=item["height"])
     return cycles
+
+
+def record_synthetic(out_dir, spec: SyntheticSpec = SyntheticSpec(), summary: dict | None = None, **recorder_kwargs):
+    """Record a synthetic run into out_dir; returns (folder, what was fed: dict of lists by kind)."""
+    from .recorder import RunRecorder
+    robot = robots.load(spec.robot)
+    fed: dict[str, list] = {"frame": [], "cycle": [], "seam": [], "move": [], "event": [], "truth": []}
+    rec = RunRecorder(out_dir, robot=robot, nodes=range(1, robot.n + 1), **recorder_kwargs)
+
+    def tee():
+        for kind, item in synthetic_stream(spec):
+            fed[kind].append(item)
+            yield kind, item
+    feed(rec, tee())
+    return rec.close(summary or {}), fed

@@ -64,7 +64,9 @@ def build(data: RunData, summary: dict | None = None) -> dict:
     n = len(t)
     period = _period(t)
     duration = float(t[-1] - t[0]) if n > 1 else 0.0
-    wall = summary.get("wall_seconds", data.log.get("wall_seconds"))
+    wall = summary.get("wall_seconds")
+    if wall is None and n > 1 and np.isfinite(c["wall"][[0, -1]]).all():
+        wall = float(c["wall"][-1] - c["wall"][0])     # the same span as duration_sim_s
     totals = {
         "cycles": n,
         "cycle_period_s": period,
@@ -278,10 +280,15 @@ def bus(data: RunData) -> dict:
     return out
 
 
+TIME_SLACK = 1e-7        # s: times read back from a record are whole ns
+
+
 def move_rows(data: RunData, m: dict) -> np.ndarray:
+    """The cycles of a move: its index, and t_start ≤ t ≤ t_end (to TIME_SLACK)."""
     c = data.cycles
     t_end = m["t_end"] if m["t_end"] is not None and math.isfinite(m["t_end"]) else math.inf
-    return np.flatnonzero((c["move"] == m["index"]) & (c["t"] >= m["t_start"]) & (c["t"] <= t_end))
+    return np.flatnonzero((c["move"] == m["index"]) & (c["t"] >= m["t_start"] - TIME_SLACK)
+                          & (c["t"] <= t_end + TIME_SLACK))
 
 
 def move_figures(data: RunData, m: dict) -> dict:

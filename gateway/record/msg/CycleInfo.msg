@@ -30,6 +30,8 @@ float64 path_distance
 uint32 late_frames
 # wall-clock time the controller spent computing this cycle (s)
 float64 compute_time
+# wall-clock time since the first cycle (s): simulated over wall time is the real-time factor
+float64 wall_time
 # frames on the bus in this cycle (both directions, as seen by the master)
 uint32 frames
 # bus bits of those frames without stuffing, and with worst-case stuffing (incl. intermission)
