@@ -13,6 +13,7 @@ import pytest
 import robots
 from gateway.motion import parse_program, so3
 from gateway.motion.paths import ArcPath, BlendPath, LinePath, SubPath
+from gateway.motion import runner as runner_module
 from gateway.motion.runner import CycleCommand, MotionRunner, RunnerOptions
 
 ROBOT = robots.load("weld6")
@@ -149,3 +150,46 @@ def test_commands_have_every_field_and_stay_frozen():
         cmd.t = 0.0
     target = robots.Pose.from_xyz_rpy([1.1, -0.15, 0.5], np.radians([180, -25, 180]))
     assert cmd.stop_reason is None and cmd.pose.isclose(target, 1e-9, 1e-9)
+
+
+def run_commands(program, solver=None, monkeypatch=None):
+    if solver is not None:
+        monkeypatch.setattr(runner_module, "_JacobianSolver", solver)
+    runner = MotionRunner(ROBOT, program, 1e-3)
+    runner.start(ROBOT.q_home)
+    out = []
+    while True:
+        cmd = runner.step()
+        out.append(cmd)
+        if cmd.done:
+            return out
+
+
+def test_the_inverse_stand_in_solves_as_the_lu_does(monkeypatch):
+    # where eigenpy is missing the runner inverts J with numpy: the same commands to rounding
+    program = parse_program(PROGRAM, "t.yaml")
+    lu = run_commands(program)
+    inv = run_commands(program, runner_module._InverseSolver, monkeypatch)
+    assert len(lu) == len(inv) and [c.segment for c in lu] == [c.segment for c in inv]
+    for a, b in zip(lu, inv):
+        assert np.array_equal(a.q, b.q)
+        assert np.allclose(a.qd, b.qd, rtol=0.0, atol=1e-12) and np.allclose(a.qdd, b.qdd, rtol=0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["lu", "inverse"])
+def test_an_exactly_singular_jacobian_falls_back_to_differences(solver, monkeypatch):
+    import types
+    program = parse_program(PROGRAM, "t.yaml")
+    runner = MotionRunner(ROBOT, program, 1e-3)
+    if solver == "inverse":
+        monkeypatch.setattr(runner_module, "_JacobianSolver", runner_module._InverseSolver)
+    runner.start(ROBOT.q_home)
+    kin = runner._kin
+    q0 = ROBOT.q_home + 0.01
+    runner._q, runner._qd = q0, np.full(ROBOT.n, 0.5)
+    pose = kin.fk(q0 + 1e-4)
+    zero_jacobian = types.SimpleNamespace(ik=kin.ik, jacobian=lambda q: np.zeros((6, 6)))
+    runner._kin = zero_jacobian
+    q, qd, qdd = runner._solve(pose, np.ones(6), [0.0] * 6)
+    assert np.allclose(q, q0 + 1e-4, atol=1e-9)
+    assert np.allclose(qd, (q - q0) / 1e-3) and np.allclose(qdd, (qd - 0.5) / 1e-3)

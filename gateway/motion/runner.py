@@ -31,7 +31,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-import eigenpy
 import numpy as np
 import ruckig
 
@@ -51,9 +50,26 @@ from .time_scaling import ScanOptions
 from .time_scaling import format_s as _fmt_s
 
 SYNC_MODES = ("path", "phase")
+PHASE_LIMITS = ("box", "scaled")
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
-PHASE_LIMITS = ("box", "scaled")
+
+
+class _InverseSolver:
+    """J⁻¹ once, then products: the stand-in for eigenpy's LU where eigenpy is missing (np.linalg.inv raises
+    LinAlgError on an exactly singular J)."""
+
+    def __init__(self, J):
+        self._inv = np.linalg.inv(J)
+
+    def solve(self, b):
+        return self._inv @ b
+
+
+try:    # pinocchio's Eigen bindings, installed with pin (through coal): one LU, two solves, ~1/3 of inv's cost
+    from eigenpy import PartialPivLU as _JacobianSolver
+except ImportError:                                     # pragma: no cover - depends on the installation
+    _JacobianSolver = _InverseSolver
 
 
 @dataclass(frozen=True)
@@ -697,15 +713,19 @@ class MotionRunner:
         if bad:
             return bad
         J = kin.jacobian(q)
-        lu = eigenpy.PartialPivLU(J)      # one factorisation, two solves: a third of np.linalg.inv's cost
-        qd = lu.solve(twist)
-        if math.isfinite(sum(qd.tolist())):
+        try:
+            lu = _JacobianSolver(J)
+            qd = lu.solve(twist)
+            singular = not math.isfinite(sum(qd.tolist()))    # an LU's zero pivot shows as inf/nan
+        except np.linalg.LinAlgError:
+            singular = True
+        if singular:    # J exactly singular: the commands' own differences
+            qd = (q - self._q) / self.cycle
+            qdd = (qd - self._qd) / self.cycle
+        else:
             h = 1e-3    # s: J̇·qd by a forward difference along qd, O(h·|qd|²) error
             Jdot_qd = (kin.jacobian(q + h * qd) - J) @ qd / h
             qdd = lu.solve(np.array(acc) - Jdot_qd)
-        else:           # J exactly singular (a zero pivot): the commands' own differences
-            qd = (q - self._q) / self.cycle
-            qdd = (qd - self._qd) / self.cycle
         return q, qd, qdd
 
     def _check_joints(self, q) -> Optional[str]:
