@@ -219,3 +219,11 @@ def test_a_fault_during_a_step_stops_the_session_with_its_emcy_code():
     assert info.value.emcy_code == emcy.CONTINUOUS_OVERCURRENT
     assert "node 2" in str(info.value) and "\n" not in str(info.value)
     assert after == factory and state is State.FAULT
+
+
+def test_simulate_serves_the_drive_in_the_same_process(capsys):
+    rc = commission.run(parse("--bus", channel(), "1", "--simulate"))
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "Velocity step (CSV)" in out.out and "bandwidth -3 dB" in out.out
+    assert "Stored in the node: no" in out.out and "Tuning for" not in out.out

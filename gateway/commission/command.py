@@ -1,6 +1,7 @@
 """``hil commission``: the command line around ``session.Session``.
 
     hil commission --bus SPEC NODE [--robot weld6] [--target-bandwidth HZ] [--store] [--report DIR] [--dcf FILE]
+                   [--simulate]
 
 ``add_parser(subparsers)`` registers it; ``run(args)`` carries it out and returns the exit code: 0 done,
 1 the session stopped (node silent or refusing, unsafe to test, drive fault, target not reachable or not
@@ -29,8 +30,8 @@ what it does, over SDO and PDO only:
   6  the axis back where it started, disabled; --store saves the parameters in the node (0x1010:01)
 
 examples:
-  hil commission --bus virtual:rig0 2
   hil commission --bus socketcan:vcan0 2 --target-bandwidth 6 --store --report commission-node2
+  hil commission --bus virtual:try 3 --simulate --target-bandwidth 7     (the simulated drive, in-process)
 """
 
 
@@ -64,6 +65,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="degrees kept from each end of the joint's range (default 5)")
     p.add_argument("--timeout", type=_positive("timeout", "s"), default=0.5, metavar="S",
                    help="seconds to wait for each SDO answer (default 0.5)")
+    p.add_argument("--simulate", action="store_true",
+                   help="serve the simulated drive for NODE in this process on the bus first (for a try on "
+                        "virtual:..., where no other process can reach the bus)")
+    p.add_argument("--sim-storage", type=Path, metavar="DIR",
+                   help="with --simulate: the simulated drive's parameter memory (default: none, nothing survives)")
     return p
 
 
@@ -99,12 +105,26 @@ def options_from(args):
 
 
 def run(args, *, pump=None) -> int:
-    """Carry out a parsed ``hil commission``; returns the exit code. ``pump``: a cooperative plant in this
-    process (for scripts and tests; the command line has none)."""
+    """Carry out a parsed ``hil commission``; returns the exit code. ``pump``: a cooperative plant already in
+    this process (scripts and tests); ``--simulate`` starts one."""
     try:
         spec = BusSpec.parse(args.commission_bus)
     except BusSpecError as exc:
         return _fail(str(exc), 2)
+    if getattr(args, "simulate", False) and pump is None:
+        from drives.plant import Plant, PlantError
+        try:
+            plant = Plant(spec, [args.node], args.robot, threaded=False, storage=args.sim_storage).start()
+        except (PlantError, ValueError, OSError) as exc:
+            return _fail(f"--simulate: {str(exc).strip()}", 2)
+        try:
+            return _run(args, spec, plant.pump)
+        finally:
+            plant.close()
+    return _run(args, spec, pump)
+
+
+def _run(args, spec: BusSpec, pump) -> int:
     from gateway.commission.session import Session
     try:
         options = options_from(args)

@@ -61,8 +61,8 @@ def text_report(r: CommissionResult, bus: str = "") -> str:
         out += ["", f"Limits from {r.robot} (written, read back)"]
         for s in r.limits:
             si = math.degrees(s.si) if s.unit.startswith("rad") and "/s" not in s.unit else s.si
-            unit = "°" if s.unit == "rad" else s.unit
-            out.append(_row(f"{s.key} {s.name}", f"{s.value}", f"{si:.6g} {unit}", width=56, col=14))
+            shown = f"{si:.6g}°" if s.unit == "rad" else f"{si:.6g} {s.unit}"
+            out.append(_row(f"{s.key} {s.name}", f"{s.value}", shown, width=56, col=14))
     if math.isfinite(r.start_position):
         out += ["", f"Axis enabled at {math.degrees(r.start_position):.3f}°: left its position by "
                     f"{math.degrees(r.sag):.4f}° when the brake opened, back in its position window after "
