@@ -14,8 +14,9 @@
    position) and writing 0x6060: figures, frequency response, bandwidth, inertia (``analysis``).
    Position step in CSP. Both sized by ``plans`` and kept to one side of the start, away from the ends.
 6. With a target bandwidth: a design on the identified two-mass model (``design``), gains written to
-   0x2000..0x2002, the velocity step again; one correction by the measured ratio when the first design
-   misses by more than half the tolerance, at most two. Missed in the end: the old gains go back.
+   0x2000..0x2002, the velocity step again; while the measurement misses the target by more than half the
+   tolerance, the design corrected by the measured ratio (three attempts at most). Missed in the end (beyond
+   the tolerance): the old gains go back, nothing is stored.
 7. The axis returned to where it started, disabled; TPDO2 as the master left it; parameters stored
    (0x1010:01 "save") and a DCF written when asked.
 
