@@ -1,7 +1,7 @@
 """The plant: the robot's servo drives (and any other simulated device) on one bus, SYNC-locked to the master.
 
-Time (DESIGN.md §2): each SYNC advances the plant by the communication cycle period (0x1006 of the first
-node); the drives step their FMUs over it, loaded by the robot's rigid-body dynamics, and answer with their
+Time (DESIGN.md §2): each SYNC advances the plant by the communication cycle period (0x1006: the value last
+written to, or reset on, any of its nodes: one SYNC, one bus, one period); the drives step their FMUs over it, loaded by the robot's rigid-body dynamics, and answer with their
 TPDOs. Before the first SYNC since power-on or NMT reset (or always, with ``clock="wall"``) the plant
 free-runs on the wall clock at its cycle period, so an enabled drive still moves for a script that uses SDO
 only. Once SYNC-locked it stays locked however long the master pauses, unless ``sync_loss`` asks for the
@@ -74,6 +74,7 @@ class Plant:
         self._order: list[ServoDrive] = []
         self._joint_of: list[int] = []
         self.peripherals: list = []          # other devices stepped with the plant (the seam sensor)
+        self._cycle_us = 0               # 0x1006 in µs (0: the default period)
         self.time_us = 0
         self.cycles = 0
         self.synced = False
@@ -141,11 +142,9 @@ class Plant:
     # ---- time ---------------------------------------------------------------------------------------------
     @property
     def cycle(self) -> float:
-        """The communication cycle period the plant advances by, s (0x1006 of its first node)."""
-        if self._order:
-            us = self._order[0].dev.values.get((0x1006, 0), 0)
-            return (us or DEFAULT_CYCLE_US) * 1e-6
-        return DEFAULT_CYCLE_US * 1e-6
+        """The communication cycle period the plant advances by, s: 0x1006 as last written to (or reset on)
+        any node. A master that sets it on the one drive it talks to gets that period, not node 1's."""
+        return (self._cycle_us or DEFAULT_CYCLE_US) * 1e-6
 
     @property
     def time(self) -> float:
@@ -163,6 +162,7 @@ class Plant:
         # the FMUs step in whole internal steps of 50 µs
         if value % 50:
             raise SdoAbort(0x06090030, "the cycle period must be a whole number of 50 µs")
+        self._cycle_us = value
 
     def _transmit(self, cob_id: int, data: bytes) -> None:
         stamp = self._stamp if self.synced and self.clock_mode == "sync" else time.time()
@@ -261,6 +261,8 @@ class Plant:
 
     def _nmt_hook(self, drive: ServoDrive, inner):
         def hook(old, new, command):
+            if old == nmt.INITIALISING or command in (nmt.RESET_NODE, nmt.RESET_COMMUNICATION):
+                self._cycle_us = drive.dev.values.get((0x1006, 0), 0)      # its period came back
             if command == nmt.RESET_NODE or command == nmt.RESET_COMMUNICATION:
                 # after a reset the plant waits for SYNC again, free-running meanwhile
                 self.synced = False

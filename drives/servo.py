@@ -99,6 +99,12 @@ class ServoDrive:
     def _write_mode(self, value) -> None:
         if value not in VALID_MODES and value != 0:
             raise SdoAbort(INVALID_VALUE, f"mode {value} is not supported (0x6502)")
+        # the drive switches as it is told, and 0x6061 says so at once (a master polls it by SDO)
+        self.dev.values[(0x6060, 0)] = value
+        if value != self._mode:
+            self._change_mode(value)
+        self.dev.values[(0x6061, 0)] = int(self._mode)
+        self.dev.values[(0x6041, 0)] = self._statusword()
 
     def _rpdo(self, number: int) -> None:
         cw = self.dev.values[(0x6040, 0)]
