@@ -1,6 +1,7 @@
 """A recorder killed mid-run: can.log complete up to its last flush, run.mcap salvaged by repair()."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -16,6 +17,7 @@ from rosbags.highlevel.anyreader import AnyReaderError
 
 from gateway.record import RepairError, repair, repair_mcap
 from gateway.record.synthetic import SyntheticSpec, record_synthetic, synthetic_stream
+from gateway.report import rebuild_report
 
 SPEC = SyntheticSpec(cycles=20000, movj_time=0.3)
 KILL_AFTER = 900            # cycles fed before the child says so; the kill lands a little later
@@ -106,6 +108,12 @@ def test_the_cut_record_does_not_open_but_repair_makes_it_whole(killed, tmp_path
     for (ts, js), s in zip(rows, cycles):
         assert ts == 1_700_000_000 * 1_000_000_000 + round(s.t * 1e9)
         np.testing.assert_array_equal(js.position, s.q_act)
+    # and the report can be made from the repaired record alone
+    report = json.loads(rebuild_report(folder, plots=False).read_text())
+    assert report["totals"]["cycles"] == n
+    assert "not closed" in report["totals"]["stop_reason"]
+    expected = max(abs(c.following_error[0]) for c in cycles[:n])
+    assert report["totals"]["following_error_rad"]["joint_1_s"]["max"] == expected
 
 
 def test_repair_of_a_complete_file_changes_nothing(tmp_path):

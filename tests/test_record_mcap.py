@@ -231,3 +231,21 @@ def test_quaternions_match_pinocchio_for_every_branch():
         sign = 1.0 if ref.w >= 0 else -1.0
         assert w >= 0.0
         np.testing.assert_allclose([x, y, z, w], sign * np.array([ref.x, ref.y, ref.z, ref.w]), atol=1e-12)
+
+
+def test_boot_traffic_is_counted_apart_from_the_first_cycle(tmp_path):
+    import can
+    robot = robots.load("weld6")
+    rec = RunRecorder(tmp_path / "r", robot=robot, nodes=range(1, 7), bitrate=1_000_000, report=False)
+    sdo = can.Message(timestamp=0.0, arbitration_id=0x601, is_extended_id=False, data=bytes(8))
+    for _ in range(40):
+        rec.can_frame(sdo, False)
+    rec.boot_done()
+    assert (tmp_path / "r" / "can.log").read_text().count("\n") == 40     # on disk before the first cycle
+    sync = can.Message(timestamp=0.001, arbitration_id=0x080, is_extended_id=False, data=b"")
+    rec.can_frame(sync, False)
+    rec.cycle(_sample(0.001, robot))
+    data = rec.run_data()
+    assert data.cycles["frames"].tolist() == [1] and data.cycles["bus_bits"].tolist() == [47]
+    assert data.log["boot_frames"] == 40
+    rec.close()

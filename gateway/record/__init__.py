@@ -2,12 +2,14 @@
 
     from gateway.record import RunRecorder, CycleSample, SeamSample, repair
     rec = RunRecorder(out_dir, robot=robot, nodes=range(1, 7), channel="can0", bitrate=1_000_000)
-    rec.can_frame(msg, rx); rec.cycle(CycleSample(...)); rec.seam_frame(t, SeamSample(...))
+    rec.can_frame(msg, rx); rec.boot_done(); rec.cycle(CycleSample(...)); rec.seam_frame(t, SeamSample(...))
     rec.move(move_record); rec.event(t, "EMCY 0x8611 node 3", "error")
     folder = rec.close(summary)            # can.log, run.mcap, metadata.yaml, report.json/.md/.html, plots/
     repair(Path("run.mcap"))               # an MCAP cut by a crash → a complete file (the cut one kept as .damaged)
 
 Errors are RecordError (RepairError for repair), one line naming what is wrong and where.
+RUN_FOLDER.md describes the files, topics and the crash/repair procedure; ``python -m gateway.record.bench``
+measures the recorder's per-cycle cost.
 """
 from .errors import RecordError, RepairError
 from .messages import CYCLE_TOPICS, TOPICS

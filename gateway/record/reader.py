@@ -43,6 +43,7 @@ def _messages(files: list[Path]):
     """(topic, log_time, data) of every message, per topic in file order."""
     out: dict[str, list] = defaultdict(list)
     meta = None
+    boot = None
     for path in files:
         try:
             with path.open("rb") as f:
@@ -50,18 +51,22 @@ def _messages(files: list[Path]):
                 for md in reader.iter_metadata():
                     if md.name == "hil_run" and meta is None:
                         meta = json.loads(md.metadata["meta"])
+                    elif md.name == "hil_boot":
+                        boot = int(md.metadata["frames"])
                 for _, channel, message in reader.iter_messages(log_time_order=False):
                     out[channel.topic].append((message.log_time, message.data))
         except (McapError, OSError, ValueError, KeyError, EOFError) as err:
             raise RecordError(f"{path}: cannot read the run record: {err} (cut by a crash? `hil log repair`)") from None
     if meta is None:
         raise RecordError(f"{files[0]}: no hil_run metadata: not a record written by the hil recorder")
+    meta["_boot_frames"] = boot
     return meta, out
 
 
 def read_record(folder: Path) -> RunData:
     files = record_files(folder)
     meta, msgs = _messages(files)
+    boot = meta.pop("_boot_frames")
     n = len(meta["joint_names"])
     epoch = int(meta.get("epoch_ns", 0))
     cycles = _cycles(msgs, meta, n, epoch, files[0])
@@ -85,7 +90,7 @@ def read_record(folder: Path) -> RunData:
         truth = truth or {"world": None}
         truth.update(t=tf["t_capture"], lateral=tf["lateral"], height=tf["height"])
     return RunData(meta=meta, cycles=cycles, seam=seam, truth=truth, moves=moves, events=events,
-                   log={"files": [p.name for p in files], "from_record": True})
+                   log={"files": [p.name for p in files], "from_record": True, "boot_frames": boot})
 
 
 def _cycles(msgs, meta, n, epoch, where) -> dict:

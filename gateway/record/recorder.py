@@ -2,6 +2,7 @@
 
     rec = RunRecorder(Path("runs/r1"), robot=robot, nodes=range(1, 7), channel="can0", bitrate=1_000_000)
     ...each frame the master sends or receives:  rec.can_frame(msg, rx)
+    ...after boot-up, before the first SYNC:     rec.boot_done()
     ...each cycle:                               rec.cycle(CycleSample(...))
     ...as they come:  rec.seam_frame(t, frame), rec.move(record), rec.event(t, text)
     folder = rec.close({"stop_reason": None, ...})   # records completed, report written
@@ -14,16 +15,16 @@ gives the cut MCAP its summary back. At close: the MCAP summary, ``metadata.yaml
 rosbag2 bag: ``AnyReader([folder])``, ``ros2 bag info``), then ``report.json``, ``report.md``,
 ``report.html`` and the plots.
 
-In memory each cycle is one row of preallocated numpy columns (about 0.8 kB with 6 joints); the MCAP
-blocks and the report are computed from those same columns.
+In memory each cycle is one row of preallocated numpy columns (about 0.65 kB with 6 joints); the MCAP
+blocks and the report are computed from those same columns. RUN_FOLDER.md describes every file.
 """
 from __future__ import annotations
 
 import math
 import time
 from collections.abc import Sequence
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 import can
 import numpy as np
@@ -146,6 +147,7 @@ class RunRecorder:
         self._diag_last = None
         self._diag_due = -math.inf
         self._wall0 = None
+        self._boot = None                    # frames, bits, worst-case bits before the cycles (boot_done)
         self.moves: list[dict] = []
         self.events: list[dict] = []
         self.truth: dict | None = None
@@ -218,6 +220,16 @@ class RunRecorder:
         (Replaced per instance by the CAN log's own ``frame``: the tap is one call per frame.)"""
         self.canlog.frame(msg, rx)
 
+    def boot_done(self) -> None:
+        """Call once after boot-up (NMT, SDO configuration) and before the first SYNC: the frames so far are
+        flushed to can.log and counted as boot traffic rather than as the first cycle's bus use."""
+        frames, bits, worst = self.canlog.take_cycle_counts()
+        b = self._boot or (0, 0, 0)
+        self._boot = (b[0] + frames, b[1] + bits, b[2] + worst)
+        self.canlog.flush()
+        self._mcap.add_metadata("hil_boot", {"frames": self._boot[0], "bits": self._boot[1],
+                                             "bits_worst": self._boot[2]})
+
     # --- per cycle -------------------------------------------------------------------------------------------
     def cycle(self, s: CycleSample) -> None:
         if self.closed:
@@ -258,7 +270,7 @@ class RunRecorder:
             c.path_distance[k] = s.path_distance
             c.late_frames[k] = s.late_frames
             c.compute_time[k] = s.compute_time
-        except (TypeError, ValueError, AttributeError) as err:
+        except (TypeError, ValueError, AttributeError, OverflowError) as err:
             raise RecordError(f"cycle sample at t={t} s: {err}") from None
         if (s.qd_cmd is not None) != self._has_qd or (s.tau_cmd is not None) != self._has_tau \
                 or (s.error_code is not None) != self._has_code:
@@ -536,6 +548,7 @@ class RunRecorder:
             cyc.pop("tau_cmd")
         meta = dict(self.meta, has_error_code=self._has_code)
         log = {"can_frames": self.canlog.frames, "can_clamped": self.canlog.clamped,
+               "boot_frames": self._boot[0] if self._boot else None,
                "files": [p.name for p in self._files], "flush_seconds": self.canlog.flush_seconds,
                "chunk_seconds": self.chunk_seconds}
         return RunData(meta=meta, cycles=cyc, seam=self._f.view(), truth=self.truth, moves=list(self.moves),

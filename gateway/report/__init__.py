@@ -5,7 +5,8 @@
     print(format_summary(json.loads(path.read_text())))
 
 ``build`` computes the figures from a RunData (gateway.record); ``figures`` says how each is defined.
-Rebuild the report of a run from its record alone with ``write_report(folder, load_run(folder), summary)``.
+``rebuild_report(folder)`` makes the report again from the run's record alone (after a crash and
+``hil log repair``, or with a newer version of these figures).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from gateway.record.rundata import RunData
 from .figures import REPORT_FORMAT, build
 from .render import document, format_summary, html_page, markdown, summary_rows
 
-__all__ = ["REPORT_FORMAT", "build", "format_summary", "summary_rows", "write_report"]
+__all__ = ["REPORT_FORMAT", "build", "format_summary", "rebuild_report", "summary_rows", "write_report"]
 
 
 def write_report(folder: Path, data: RunData, summary: dict | None = None, *, plots: bool = True) -> Path:
@@ -38,3 +39,21 @@ def write_report(folder: Path, data: RunData, summary: dict | None = None, *, pl
     (folder / "report.md").write_text(markdown(doc))
     (folder / "report.html").write_text(html_page(doc))
     return out
+
+
+def rebuild_report(folder: Path, summary: dict | None = None, *, plots: bool = True) -> Path:
+    """The report of a run folder made again from its MCAP record; returns report.json's path.
+
+    summary: the run's summary; None keeps the one of an existing report.json, else notes that the
+    recorder was not closed (the state a crash leaves)."""
+    from gateway.record import RecordError, load_run
+    folder = Path(folder)
+    if summary is None:
+        old = folder / "report.json"
+        try:
+            summary = json.loads(old.read_text()).get("summary", {}) if old.exists() else None
+        except (OSError, ValueError) as err:
+            raise RecordError(f"{old}: cannot read the old report: {err}") from None
+        if summary is None:
+            summary = {"stop_reason": "the recorder was not closed (crash?); report made from the record"}
+    return write_report(folder, load_run(folder), summary, plots=plots)

@@ -20,14 +20,13 @@ import math
 
 import numpy as np
 
-from gateway.record.messages import KINDS, SEGMENTS, STATE_FAULT, STATE_FAULT_REACTION, STATE_NAMES
+from gateway.record.messages import SEGMENTS, STATE_FAULT, STATE_FAULT_REACTION, STATE_NAMES
 from gateway.record.layout import cia402_state
 from gateway.record.rundata import RunData
 
 from .geometry import line_distances, nearest_on_polyline, rotation_angles, seam_frames
 
 REPORT_FORMAT = "hil-gateway run report 1"
-_KIND_NAMES = {v: k for k, v in KINDS.items()}
 
 
 def stats(x: np.ndarray, p95: bool = False) -> dict | None:
@@ -266,6 +265,7 @@ def bus_loads(data: RunData) -> tuple[np.ndarray, np.ndarray] | None:
 def bus(data: RunData) -> dict:
     c = data.cycles
     out = {"bitrate": data.meta.get("bitrate"), "frames": int(c["frames"].sum()),
+           "boot_frames": data.log.get("boot_frames"),
            "frames_per_cycle_mean": float(c["frames"].mean()) if len(c["frames"]) else None,
            "bits_per_cycle_mean": float(c["bus_bits"].mean()) if len(c["frames"]) else None}
     loads = bus_loads(data)
