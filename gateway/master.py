@@ -307,7 +307,9 @@ class Master:
             axis.nmt_state = ""
         for n in self.peripheral_boot:
             self.peripheral_boot[n] = False
-        self.nmt(nmt.RESET_NODE)
+        # reset the nodes this master runs, not every node on the bus (a commissioning session shares it)
+        for node in list(self.config.nodes) + list(self.config.peripherals):
+            self.nmt(nmt.RESET_NODE, node)
         end = time.monotonic() + self.config.boot_timeout
 
         def waiting():
@@ -352,8 +354,8 @@ class Master:
         axis.increments_per_rad = inc / revs * gear / (2 * math.pi)
         axis.torque_per_mille = rated * 1e-3 * gear
         if self.robot is not None:
-            j = self.config.nodes.index(axis.node)
-            if j < self.robot.n:
+            j = axis.node - 1                 # node n drives joint n, as the plant maps them
+            if 0 <= j < self.robot.n:
                 d = self.robot.drives[j]
                 if abs(d.gear_ratio - gear) > 1e-9 or d.encoder_increments != inc / revs:
                     raise MasterError(
@@ -407,7 +409,7 @@ class Master:
         for axis in self._order:
             if not axis.seen:
                 raise MasterError(f"node {axis.node}: no TPDO1 after the first SYNC (is it OPERATIONAL?)")
-            axis.target = axis.position
+            axis.target = axis.position if self.config.mode == Mode.CYCLIC_SYNC_POSITION else 0
             axis.controlword = 0x00 if axis.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) else 0x06 \
                 if axis.state is State.SWITCH_ON_DISABLED else axis.controlword
 
@@ -424,7 +426,8 @@ class Master:
                     since[a.node] = (self.t, a.state)
                 if a.state is not State.OPERATION_ENABLED:
                     done = False
-                    a.target = a.position
+                    # hold: the position in CSP, zero speed or torque in CSV/CST
+                    a.target = a.position if self.config.mode == Mode.CYCLIC_SYNC_POSITION else 0
                     a.controlword = _next_controlword(a.state, a.controlword)
                     if self.t - since[a.node][0] > deadline_per_step:
                         raise MasterError(f"node {a.node} stuck in {a.state} after controlword "
