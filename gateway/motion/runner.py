@@ -15,7 +15,7 @@ stop (brake along the path, or in joint space where the path cannot be held), th
 Moves are planned when they start, from the last command (so a move starts where the robot is): a
 move that receives corrections (arc on) starts where the previous nominal path ended and keeps the
 correction; any other move starts from the commanded pose, which takes a correction left over into its
-straight line to the target. Planning samples the path with IK (~0.25 ms a sample); by default it is
+straight line to the target. Planning samples the path with IK (~0.03 ms a sample); by default it is
 done within the cycle a move starts in, RunnerOptions(plan_steps_per_cycle=N) spreads it over cycles
 while the robot waits at rest (segment "planning") for a bounded step() in real time.
 
@@ -84,7 +84,7 @@ class RunnerOptions:
                                     # the plan keeps within the limits, only corrections can push beyond)
     correction_share: float = 0.25  # share of the linear limits a correction may use while it is brought to rest
     plan_steps_per_cycle: Optional[int] = None   # IK samples of move planning per cycle; None: plan in one
-                                    # step. Real time: bound it (a sample costs ~0.25 ms), the robot waits at
+                                    # step. Real time: bound it (a sample costs ~0.03 ms), the robot waits at
                                     # rest while the next move is planned
 
     def __post_init__(self):
