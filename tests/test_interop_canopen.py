@@ -5,12 +5,10 @@ SDO read/write (expedited and segmented), PDO configuration through node.tpdo / 
 NMT, the 402 state machine by ``setup_402_state_machine`` and ``state = 'OPERATION ENABLED'``, then CSP motion
 streamed by its RPDO on canopen's own SYNC producer, with a fault and ``reset_from_fault`` at the end.
 """
-import math
 import time
 import uuid
 
 import canopen
-import numpy as np
 import pytest
 from ruckig import InputParameter, OutputParameter, Result, Ruckig
 

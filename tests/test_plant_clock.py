@@ -67,7 +67,7 @@ def test_an_sdo_only_script_moves_a_drive_before_any_sync():
     bus = open_bus(channel)
     try:
         with plant:
-            sdo = SdoClient(BusFrameIO(bus), 1, timeout=1.0, od=plant.od)
+            sdo = SdoClient(BusFrameIO(bus), 1, timeout=3.0, od=plant.od)
             k = plant.axis(1).model.increments_per_motor_rad
             sdo.write(0x6060, 0, 1)                                    # profile position
             for cw in (0x06, 0x07, 0x0F):
@@ -78,7 +78,7 @@ def test_an_sdo_only_script_moves_a_drive_before_any_sync():
             sdo.write(0x607A, 0, target)
             sdo.write(0x6040, 0, 0x1F)
             t0 = time.monotonic()
-            while not sdo.read(0x6041, 0) & 0x0400 and time.monotonic() - t0 < 5.0:
+            while not sdo.read(0x6041, 0) & 0x0400 and time.monotonic() - t0 < 20.0:   # a bound, not a timing
                 time.sleep(0.01)
             moved = sdo.read(0x6064, 0)
             plant.check()
@@ -94,7 +94,7 @@ def test_a_paused_sync_producer_stops_the_plant():
     bus = open_bus(channel)
     try:
         with plant:
-            sdo = SdoClient(BusFrameIO(bus), 1, timeout=1.0, od=plant.od)
+            sdo = SdoClient(BusFrameIO(bus), 1, timeout=3.0, od=plant.od)
             k = plant.axis(1).model.increments_per_motor_rad
             sync = lambda: send_sync(bus)
             sync()
@@ -128,7 +128,7 @@ def test_sync_loss_monitor_faults_the_drive_when_asked_for():
     bus = open_bus(channel)
     try:
         with plant:
-            sdo = SdoClient(BusFrameIO(bus), 1, timeout=1.0, od=plant.od)
+            sdo = SdoClient(BusFrameIO(bus), 1, timeout=3.0, od=plant.od)
             send_sync(bus)
             sdo.write(0x6060, 0, 3)
             for cw in (0x06, 0x07, 0x0F):

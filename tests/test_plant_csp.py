@@ -7,7 +7,6 @@ v / pos_kp; with it the error is what the velocity loop's lag leaves, e = (1 - T
 with T the closed velocity loop, evaluated on the streamed demand. Then the following-error fault (EMCY
 0x8611 within 0x6066 of the window 0x6065 being exceeded) and the software position limits 0x607D.
 """
-import math
 import struct
 
 import numpy as np
@@ -202,7 +201,7 @@ def test_software_position_limits_clamp_the_target_and_set_bit_11():
         csp = Csp(rig, 1)
         limit = csp.hold + round(0.05 * csp.k_link)     # 0.05 rad ahead of where the joint stands
         rig.write(1, 0x607D, 2, limit)
-        velocity = csp.move(0.15, 0.3, settle=400)
+        csp.move(0.15, 0.3, settle=400)
         beyond = np.array(csp.targets) > limit
         assert beyond.any()
         bit11 = np.array([bool(sw & 0x0800) for sw in csp.status])

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from fmu.variables import OUT_MOTOR_POSITION, OUT_MOTOR_VELOCITY
-from gateway.protocol.cia402 import State
-from plant_helpers import Lockstep, state_of, tpdo1
+from plant_helpers import Lockstep, tpdo1
 
 NODE = 1
 SETPOINT_ACK, TARGET_REACHED, BIT12, BIT13 = 0x1000, 0x0400, 0x1000, 0x2000
@@ -243,7 +242,7 @@ def test_homing_on_the_index_pulse_puts_the_home_offset_on_the_mark():
 def test_homing_on_the_home_switch_puts_the_home_offset_on_its_edge(q1):
     with Lockstep((NODE,), q_start=[q1, 0, 0, 0, -math.pi / 2, 0]) as rig:
         model = rig.plant.axis(NODE).model
-        n, edge = model.drive.gear_ratio, model.home_switch
+        edge = model.home_switch
         ax = home(rig, 19)
         link = np.array(ax.link)
         # off below the edge: searched upwards; on above it: searched downwards; either way it crossed

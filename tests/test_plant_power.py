@@ -7,8 +7,6 @@ moving axis (quick stop 0x605A with 0x6085, shutdown 0x605B, disable operation 0
 
 Joint 1 (the vertical axis: no gravity load) in a one-node plant, lockstep on a virtual bus.
 """
-import math
-
 import pytest
 
 from fmu.variables import OUT_MOTOR_POSITION, OUT_MOTOR_VELOCITY
@@ -221,6 +219,22 @@ def test_quick_stop_decelerates_at_0x6085(drive):
         distances.append(d)
         drive.target = drive.rig.read(NODE, 0x6064)
     assert distances[1] / distances[0] == pytest.approx(2.0, rel=0.03)
+
+
+def test_quick_stop_option_6_ramps_then_holds_and_16_resumes(drive):
+    decel = 900.0
+    run_at_speed(drive, x6085=round(decel * drive.k), x605A=6)
+    p0 = drive.axis.out[OUT_MOTOR_POSITION]
+    _, _, seen = stop(drive, 0x02, State.QUICK_STOP_ACTIVE)
+    assert set(seen) == {State.QUICK_STOP_ACTIVE}
+    sw = drive.cw(0x02, cycles=800)                   # standing in QUICK STOP ACTIVE, torque on, holding
+    assert in_state(sw, State.QUICK_STOP_ACTIVE) and sw & 0x0400
+    assert abs(drive.rig.read(NODE, 0x60F4)) < drive.rig.read(NODE, 0x6067)   # on the ramp's end
+    assert drive.axis.out[OUT_MOTOR_POSITION] - p0 == pytest.approx(ramp_distance(V0, decel), rel=0.03)
+    assert drive.axis.fmu.inputs[8] == 0.0            # brake open: the drive holds, not the brake
+    sw = drive.cw(0x0F, cycles=600)                   # transition 16: the profile velocity takes over again
+    assert in_state(sw, State.OPERATION_ENABLED) and drive.transitions()[-1] == 16
+    assert drive.axis.out[OUT_MOTOR_VELOCITY] == pytest.approx(V0, rel=0.01)
 
 
 @pytest.mark.parametrize("cw,obj,then", [(0x07, "x605C", State.SWITCHED_ON),
