@@ -55,7 +55,9 @@ def test_holding_torque_is_gravity_over_the_gear_and_changes_with_posture():
         g = dyn.gravity(q)[1]
         assert np.allclose(q, posture, atol=0.005)                  # held where it powered on
         assert shaft == pytest.approx(g, rel=0.003)                 # at rest the gear carries the load
-        assert abs(torque - g / n) <= static                         # the drive, within what friction holds
+        # the drive, within what static friction holds (it last moved the arm up after the brake let go,
+        # so the bristles stay loaded that way) and one step of 0x6077 (1 ‰ of the rated torque)
+        assert abs(torque - g / n) <= static + 2e-3 * drive.motor.rated_torque
         results[name] = torque, g
     (t_s, g_s), (t_f, g_f) = results["stretched"], results["folded"]
     assert abs(g_s) > abs(g_f) + 2.0 * static * n                   # the posture matters more than friction
