@@ -125,3 +125,22 @@ def test_bad_options_are_one_line_errors(tmp_path):
     (tmp_path / "c.log").write_text("")
     with pytest.raises(RecordError, match="cannot create"):
         CanLog(tmp_path / "c.log")
+
+
+def test_wall_clock_boot_frames_come_before_the_run_clock_cycles(tmp_path):
+    import time
+    # a master stamps its boot-up SDO traffic by the wall clock and its cycles by simulated time
+    log = CanLog(tmp_path / "can.log")
+    now = time.time()
+    for k in range(3):
+        log.frame(can.Message(timestamp=now + 0.01 * k, arbitration_id=0x601, is_extended_id=False, data=bytes(8)),
+                  False)
+    for k in range(3):
+        log.frame(can.Message(timestamp=0.001 * k, arbitration_id=0x080, is_extended_id=False, data=b""), False)
+    log.close()
+    got = [m.timestamp for m in can.LogReader(tmp_path / "can.log")]
+    epoch = log.epoch_us / 1e6
+    assert epoch == int(epoch) and epoch >= now + 0.02            # whole seconds, after the boot-up
+    assert got[:3] == pytest.approx([now, now + 0.01, now + 0.02], abs=1e-6)
+    assert got[3:] == pytest.approx([epoch, epoch + 0.001, epoch + 0.002], abs=1e-6)
+    assert log.clamped == 0

@@ -7,7 +7,11 @@ extra-info field of can-utils' log format: python-can's LogReader reads it as ``
 it; log2asc turns it into Tx/Rx).
 
 Timestamps are the run's clock (simulated time in lockstep) plus an epoch, so tools show a date and the
-simulated seconds read off the fractional part; they never go backwards (a frame stamped earlier than the
+simulated seconds read off the fractional part. A stamp after 2001 (> 1e9 s) is taken as wall-clock time
+already (a master stamps its boot-up SDO traffic by the wall clock, its cycles by simulated time) and is
+written as it is; the default epoch is fixed at the first run-clock stamp, to the next whole second after
+the wall clock and every wall-clock stamp so far, so the boot-up comes before the cycles. They never go
+backwards (a frame stamped earlier than the
 one before is written with the earlier line's time, and counted). Lines are buffered and written with one
 ``write`` + ``flush`` when ``mark(t)`` finds ``flush_seconds`` of run time gone by since the last flush, so a
 process killed by SIGKILL leaves a file that ends with the last complete flush (whole lines, whole cycles).
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 import can
@@ -24,6 +29,7 @@ from gateway.protocol.framelen import frame_bits
 
 from .errors import RecordError
 
+WALL_CLOCK = 1e9           # s: stamps later than this (2001-09-09) are Unix time, not the run's clock
 CAN_ERR_FLAG = 0x20000000
 CAN_ERR_BUSERROR = 0x00000080
 # bits on the wire by data length, without and with worst-case stuffing, [11-bit, 29-bit identifier]
@@ -40,7 +46,8 @@ class CanLog:
     cycle's bus bits (``take_cycle_counts``), so the recorder's tap costs one call per frame.
     """
 
-    def __init__(self, path: Path, *, channel: str = "can0", epoch_us: int = 0, flush_seconds: float = 0.01) -> None:
+    def __init__(self, path: Path, *, channel: str = "can0", epoch_us: int | None = None,
+                 flush_seconds: float = 0.01) -> None:
         if not (isinstance(channel, str) and channel and channel.isascii()
                 and not any(ch.isspace() for ch in channel)):
             raise RecordError(f"CAN log channel name {channel!r}: needs a non-empty ASCII name without spaces, e.g. can0")
@@ -56,7 +63,8 @@ class CanLog:
         except OSError as err:
             raise RecordError(f"{self.path}: cannot create the CAN log: {err.strerror}") from None
         self.channel = channel
-        self.epoch_us = int(epoch_us)
+        self.epoch_us = None if epoch_us is None else int(epoch_us)
+        self._last_wall = 0.0
         self.flush_seconds = flush_seconds
         self._lines: list[str] = []
         self._last_ts = None
@@ -73,7 +81,11 @@ class CanLog:
     def frame(self, msg: can.Message, rx: bool) -> None:
         ts = msg.timestamp
         if ts != self._last_ts:
-            us = round((ts or 0.0) * 1e6) + self.epoch_us
+            if ts is not None and ts > WALL_CLOCK:
+                us = round(ts * 1e6)
+                self._last_wall = max(self._last_wall, ts)
+            else:
+                us = round((ts or 0.0) * 1e6) + (self.epoch_us if self.epoch_us is not None else self.fix_epoch())
             if us < self._last_us:
                 us = self._last_us
                 self.clamped += 1
@@ -95,6 +107,12 @@ class CanLog:
         self.cycle_bits += entry[1][n]
         self.cycle_bits_worst += entry[2][n]
         self._lines.append(self._prefix + entry[0] + msg.data.hex().upper() + (" R\n" if rx else " T\n"))
+
+    def fix_epoch(self) -> int:
+        """The epoch (µs) added to run-clock stamps, fixed now if it is not yet."""
+        if self.epoch_us is None:
+            self.epoch_us = math.ceil(max(time.time(), self._last_wall)) * 1_000_000
+        return self.epoch_us
 
     def take_cycle_counts(self) -> tuple[int, int, int]:
         """(frames, bits, worst-case bits) of the classic frames logged since the last call."""

@@ -36,7 +36,7 @@ from .canlog import CanLog
 from .columns import Columns
 from .errors import RecordError
 from .layout import CycleLayout, SeamLayout, cia402_state
-from .mcap_writer import MESSAGE_HEADER, McapWriter, message_record
+from .mcap_writer import McapWriter, message_record
 from .messages import (
     CYCLE_TOPICS, DIAGNOSTIC_ARRAY, KINDS, MOVE_INFO, OTHER, PATH, SEGMENTS, STATE_FAULT, STATE_FAULT_REACTION,
     STATE_NAMES, TOPICS, schema_text, typestore,
@@ -112,17 +112,17 @@ class RunRecorder:
         if bitrate is not None and not (isinstance(bitrate, int) and bitrate > 0):
             raise RecordError(f"recorder bitrate {bitrate!r}: expected a positive integer (bit/s) or None")
         self.bitrate = bitrate
-        if epoch is None:
-            epoch = math.floor(time.time())       # whole seconds: the fraction stays the run's own time
-        if not (isinstance(epoch, (int, float)) and math.isfinite(epoch) and epoch >= 0):
+        if epoch is not None and not (isinstance(epoch, (int, float)) and math.isfinite(epoch) and epoch >= 0):
             raise RecordError(f"recorder epoch {epoch!r}: expected seconds since 1970 (≥ 0) or None")
-        self.epoch_ns = int(round(float(epoch) * 1e6)) * 1000
         self.world_frame, self.sensor_frame = world_frame, sensor_frame
         self.report, self.plots = report, plots
 
         self.folder = Path(out_dir)
         self._make_folder()
-        self.canlog = CanLog(self.folder / "can.log", channel=channel, epoch_us=self.epoch_ns // 1000,
+        # epoch None: fixed (whole seconds, after the boot-up's wall-clock stamps) by the first thing that
+        # needs it: a run-clock frame, the first cycle, an event
+        self.canlog = CanLog(self.folder / "can.log", channel=channel,
+                             epoch_us=None if epoch is None else int(round(float(epoch) * 1e6)),
                              flush_seconds=flush_seconds)
         self.can_frame = self.canlog.frame
         self.compression = compression
@@ -136,6 +136,7 @@ class RunRecorder:
         self._f = Columns(SEAM_SPEC, capacity=1024)
         self._layout: CycleLayout | None = None
         self._seam_layout = SeamLayout(self._channels["/seam/frames"], sensor_frame)
+        self._truth_layout = SeamLayout(self._channels["/seam/truth_frames"], sensor_frame)
         self._has_qd = self._has_tau = self._has_code = False
         self._t_last = -math.inf
         self._chunk_row = 0                 # first cycle row not yet in a chunk
@@ -143,7 +144,8 @@ class RunRecorder:
         self._chunk_due = -math.inf
         self._segment_due = math.inf
         self._seq: dict[str, int] = {topic: 0 for topic in TOPICS}
-        self._sparse: list[tuple[int, str, bytes]] = []    # (log ns, topic, CDR) waiting for the next chunk
+        # (run time, topic, make(log ns) → CDR) waiting for the chunk that covers their time
+        self._sparse: list[tuple] = []
         self._diag_last = None
         self._diag_due = -math.inf
         self._wall0 = None
@@ -151,11 +153,13 @@ class RunRecorder:
         self.moves: list[dict] = []
         self.events: list[dict] = []
         self.truth: dict | None = None
+        self._truth_frames: dict | None = None
+        self._truth_next = 0
         self.closed = False
         self.report_path: Path | None = None
         # rosbags generates each type's serializer on first use (~10 ms): do it now, not in the cycle loop
         self._diag_cdr(0, [(0, "", "", "", [("", "")])])
-        self._move_cdr(move_dict(_WARM_MOVE))
+        self._move_cdr(move_dict(_WARM_MOVE), 0)
 
     # --- set-up ---------------------------------------------------------------------------------------------
     def _make_folder(self) -> None:
@@ -176,7 +180,7 @@ class RunRecorder:
         drives = getattr(self.robot, "drives", ()) or ()
         return {
             "robot": self.robot.name, "joint_names": list(self.joint_names), "nodes": list(self.nodes),
-            "channel": channel, "bitrate": self.bitrate, "epoch_ns": self.epoch_ns,
+            "channel": channel, "bitrate": self.bitrate, "epoch_ns": None,
             "world_frame": self.world_frame, "sensor_frame": self.sensor_frame,
             "gear_ratio": [float(d.gear_ratio) for d in drives] or None,
             "rated_torque_motor": [float(d.motor.rated_torque) for d in drives] or None,
@@ -198,9 +202,21 @@ class RunRecorder:
             if msgtype not in schemas:
                 schemas[msgtype] = mc.add_schema(msgtype, "ros2msg", schema_text(msgtype))
             self._channels[topic] = mc.add_channel(topic, schemas[msgtype])
-        mc.add_metadata("hil_run", {"meta": meta_json(self.meta), "segment": str(len(self._files))})
         self._mcap = mc
+        self._meta_written = False
         self._files.append(path)
+
+    @property
+    def epoch_ns(self) -> int:
+        """What is added to run-clock times in both records (ns since 1970)."""
+        return self.canlog.fix_epoch() * 1000
+
+    def _write_meta(self) -> None:
+        # once the epoch is known: the run's description for readers of this segment
+        if not self._meta_written:
+            self.meta["epoch_ns"] = self.epoch_ns
+            self._mcap.add_metadata("hil_run", {"meta": meta_json(self.meta), "segment": str(len(self._files) - 1)})
+            self._meta_written = True
 
     def _start(self, s: CycleSample) -> None:
         self._has_qd = s.qd_cmd is not None
@@ -337,24 +353,19 @@ class RunRecorder:
             raise RecordError("seam truth: give the world points, or times with lateral and height")
         self.truth = truth
         if truth["world"] is not None:
-            self._sparse.append((self._now_ns(), "/seam/truth", self._path_cdr(truth["world"])))
+            world = truth["world"]
+            self._sparse.append((self._t_now(), "/seam/truth", lambda ns: self._path_cdr(world, ns)))
         if truth["t"] is not None and len(truth["t"]):
-            # the true deviation as a SeamFrame at each capture time, to plot beside /seam/frames
-            m = len(truth["t"])
-            ns = self.epoch_ns + np.round(truth["t"] * 1e9).astype(np.int64)
-            cols = SimpleNamespace(seq=np.arange(m), lateral=truth["lateral"], height=truth["height"],
-                                   quality=np.ones(m), valid=np.ones(m), joint_type=np.zeros(m), gap=np.zeros(m))
-            raw = self._seam_layout.fill(cols, 0, m, ns, ns, 0).tobytes()
-            size = self._seam_layout.size
-            self._sparse += [(int(ns[i]), "/seam/truth_frames", raw[i * size + MESSAGE_HEADER:(i + 1) * size])
-                             for i in range(m)]
+            order = np.argsort(truth["t"], kind="stable")
+            self._truth_frames = {key: truth[key][order] for key in ("t", "lateral", "height")}
+            self._truth_next = 0
 
     def move(self, record) -> None:
         """A gateway.motion MoveRecord, as each move ends."""
         d = move_dict(record)
         self.moves.append(d)
-        t_end = d["t_end"] if math.isfinite(d["t_end"]) else self._t_last
-        self._sparse.append((self._ns(t_end), "/run/moves", self._move_cdr(d)))
+        t_end = d["t_end"] if math.isfinite(d["t_end"]) else self._t_now()
+        self._sparse.append((t_end, "/run/moves", lambda ns: self._move_cdr(d, self.epoch_ns)))
 
     def event(self, t: float, text: str, level: str = "warn") -> None:
         """A fault, EMCY, stop or warning at run time t; level: info, warn or error."""
@@ -362,17 +373,18 @@ class RunRecorder:
         if lv is None:
             raise RecordError(f"event level {level!r}: expected info, warn or error")
         self.events.append({"t": float(t), "level": str(level).lower(), "text": str(text)})
-        self._sparse.append((self._ns(t), "/diagnostics",
-                             self._diag_cdr(self._ns(t), [(lv, "hil run", str(text), "controller", [])])))
+        entry = [(lv, "hil run", str(text), "controller", [])]
+        self._sparse.append((float(t), "/diagnostics", lambda ns: self._diag_cdr(ns, entry)))
 
     # --- chunks ----------------------------------------------------------------------------------------------
     def _ns(self, t: float) -> int:
         return self.epoch_ns + int(round(t * 1e9)) if math.isfinite(t) else self.epoch_ns
 
-    def _now_ns(self) -> int:
-        return self._ns(self._t_last if math.isfinite(self._t_last) else 0.0)
+    def _t_now(self) -> float:
+        return self._t_last if math.isfinite(self._t_last) else 0.0
 
     def _write_chunk(self, final: bool = False) -> None:
+        self._write_meta()
         c, mc = self._c, self._mcap
         k0, k1 = self._chunk_row, c.n
         f0, f1 = self._chunk_frame, self._f.n
@@ -390,16 +402,18 @@ class RunRecorder:
             self._seq["/seam/frames"] += f1 - f0
         # messages stamped later than this chunk's last cycle (truth at future capture times) wait for
         # the chunk that covers their time, so each chunk's time range stays its own
-        horizon = math.inf if final else (self.epoch_ns + round(c.t[k1 - 1] * 1e9) if k1 > k0 else -math.inf)
+        horizon = math.inf if final else (float(c.t[k1 - 1]) if k1 > k0 else -math.inf)
         later = []
         for item in sorted(self._sparse, key=lambda x: x[0]):
-            ns, topic, cdr = item
-            if ns > horizon:
+            t, topic, make = item
+            if t > horizon:
                 later.append(item)
                 continue
-            sparse.append((ns, topic, message_record(self._channels[topic], self._seq[topic], ns, cdr)))
+            ns = self._ns(t)
+            sparse.append((ns, topic, message_record(self._channels[topic], self._seq[topic], ns, make(ns))))
             self._seq[topic] += 1
         self._sparse = later
+        sparse += self._truth_records(horizon)
         sparse.sort(key=lambda x: x[0])
 
         index: dict[int, tuple[list, list]] = {}
@@ -428,15 +442,34 @@ class RunRecorder:
             inserted[p] += len(rec)
             prev = p
         pieces.append(block[prev * R:])
-        final: dict[int, tuple[np.ndarray, np.ndarray]] = {
+        arrays: dict[int, tuple[np.ndarray, np.ndarray]] = {
             cid: (np.array(tm, np.uint64), np.array(of, np.uint64)) for cid, (tm, of) in index.items()}
         if K:
             row_off = np.arange(K, dtype=np.int64) * R + np.cumsum(inserted[:K])
             for topic in CYCLE_TOPICS:
-                final[self._channels[topic]] = (log_ns.astype(np.uint64),
-                                                (row_off + self._layout.record_offsets[topic]).astype(np.uint64))
-        mc.write_chunk(b"".join(pieces), final)
+                arrays[self._channels[topic]] = (log_ns.astype(np.uint64),
+                                                 (row_off + self._layout.record_offsets[topic]).astype(np.uint64))
+        mc.write_chunk(b"".join(pieces), arrays)
         self._chunk_row, self._chunk_frame = k1, f1
+
+    def _truth_records(self, horizon: float) -> list:
+        """The true deviations (as SeamFrames at their capture times) up to the horizon, as records."""
+        tf = self._truth_frames
+        if tf is None:
+            return []
+        i0 = self._truth_next
+        i1 = int(np.searchsorted(tf["t"], horizon, side="right")) if math.isfinite(horizon) else len(tf["t"])
+        if i1 <= i0:
+            return []
+        m = i1 - i0
+        ns = self.epoch_ns + np.round(tf["t"][i0:i1] * 1e9).astype(np.int64)
+        cols = SimpleNamespace(seq=np.arange(i0, i1), lateral=tf["lateral"][i0:i1], height=tf["height"][i0:i1],
+                               quality=np.ones(m), valid=np.ones(m), joint_type=np.zeros(m), gap=np.zeros(m))
+        raw = self._truth_layout.fill(cols, 0, m, ns, ns, self._seq["/seam/truth_frames"]).tobytes()
+        size = self._truth_layout.size
+        self._seq["/seam/truth_frames"] += m
+        self._truth_next = i1
+        return [(int(ns[i]), "/seam/truth_frames", raw[i * size:(i + 1) * size]) for i in range(m)]
 
     def _roll_segment(self) -> None:
         self._write_chunk()
@@ -473,8 +506,7 @@ class RunRecorder:
                     continue
                 entries.append(self._drive_entry(j, int(sw[i, j]), int(state[i, j]), int(mode[i, j]),
                                                  int(code[i, j]), float(c.following_error[k0 + i, j])))
-            ns = self._ns(float(t[i]))
-            self._sparse.append((ns, "/diagnostics", self._diag_cdr(ns, entries)))
+            self._sparse.append((float(t[i]), "/diagnostics", lambda ns, e=entries: self._diag_cdr(ns, e)))
         self._diag_last = key[-1].copy()
 
     def _drive_entry(self, j, sw, state, mode, code, ferr):
@@ -495,13 +527,13 @@ class RunRecorder:
                   for lv, name, msg, hw, vals in entries]
         return bytes(ts.serialize_cdr(T[DIAGNOSTIC_ARRAY](header=header, status=status), DIAGNOSTIC_ARRAY))
 
-    def _move_cdr(self, d: dict) -> bytes:
+    def _move_cdr(self, d: dict, epoch_ns: int) -> bytes:
         ts = typestore()
         T = ts.types
         g = "geometry_msgs/msg/"
 
         def time_msg(t):
-            sec, nsec = divmod(self._ns(t), 1_000_000_000)
+            sec, nsec = divmod(epoch_ns + int(round(t * 1e9)) if math.isfinite(t) else epoch_ns, 1_000_000_000)
             return T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
 
         def pose(p):
@@ -509,7 +541,7 @@ class RunRecorder:
             return T[g + "Pose"](position=T[g + "Point"](x=xyz[0], y=xyz[1], z=xyz[2]),
                                  orientation=T[g + "Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]))
 
-        t_end = d["t_end"] if math.isfinite(d["t_end"]) else self._t_last
+        t_end = d["t_end"] if math.isfinite(d["t_end"]) else self._t_now()
         header = T["std_msgs/msg/Header"](stamp=time_msg(t_end), frame_id=self.world_frame)
         msg = T[MOVE_INFO](header=header, index=d["index"], kind=d["kind"],
                            line=-1 if d["line"] is None else d["line"], start_time=time_msg(d["t_start"]),
@@ -518,11 +550,11 @@ class RunRecorder:
                            sync=d["sync"], max_line_deviation=d["max_line_deviation"])
         return bytes(ts.serialize_cdr(msg, MOVE_INFO))
 
-    def _path_cdr(self, world: np.ndarray) -> bytes:
+    def _path_cdr(self, world: np.ndarray, ns: int) -> bytes:
         ts = typestore()
         T = ts.types
         g = "geometry_msgs/msg/"
-        sec, nsec = divmod(self._now_ns(), 1_000_000_000)
+        sec, nsec = divmod(ns, 1_000_000_000)
         header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
                                           frame_id=self.world_frame)
         q = T[g + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
@@ -546,7 +578,7 @@ class RunRecorder:
             cyc.pop("qd_cmd")
         if not self._has_tau:
             cyc.pop("tau_cmd")
-        meta = dict(self.meta, has_error_code=self._has_code)
+        meta = dict(self.meta, epoch_ns=self.epoch_ns, has_error_code=self._has_code)
         log = {"can_frames": self.canlog.frames, "can_clamped": self.canlog.clamped,
                "boot_frames": self._boot[0] if self._boot else None,
                "files": [p.name for p in self._files], "flush_seconds": self.canlog.flush_seconds,

@@ -40,8 +40,10 @@ def summary_rows(report: dict) -> list[tuple[str, str]]:
         rows.append(("tracking error (vs truth)",
                      f"total RMS {_f(_get(e, 'total', 'rms'), 1e3, 'mm')}, max {_f(_get(e, 'total', 'max'), 1e3, 'mm')}; "
                      f"lateral RMS {_f(_get(e, 'lateral', 'rms'), 1e3, 'mm')}, height RMS {_f(_get(e, 'height', 'rms'), 1e3, 'mm')}"))
-    elif tr.get("correction_m"):
+    elif tot["seam_frames"]["count"] and tr.get("correction_m"):
         rows.append(("seam correction", f"max {_f(_get(tr, 'correction_m', 'total', 'max'), 1e3, 'mm')} (no ground truth)"))
+    elif not tot["seam_frames"]["count"]:
+        rows.append(("seam tracking", "no seam frames received"))
     fe = [(nm, v["max"]) for nm, v in tot["following_error_rad"].items() if v]
     if fe:
         nm, worst = max(fe, key=lambda x: x[1])
