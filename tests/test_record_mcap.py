@@ -249,3 +249,30 @@ def test_boot_traffic_is_counted_apart_from_the_first_cycle(tmp_path):
     assert data.cycles["frames"].tolist() == [1] and data.cycles["bus_bits"].tolist() == [47]
     assert data.log["boot_frames"] == 40
     rec.close()
+
+
+def test_columns_grow_in_blocks_without_losing_rows(tmp_path, monkeypatch):
+    import gateway.record.recorder as recorder_module
+    from gateway.record.columns import Columns
+    cols = Columns({"a": ("<f8", (2,)), "b": ("<i4", ())}, block=16)
+    for i in range(50):
+        k = cols.next_row()
+        cols.a[k] = (i, -i)
+        cols.b[k] = i
+        cols.commit()
+    assert cols.slice(10, 40).b.tolist() == list(range(10, 40))       # across two block boundaries
+    assert cols.view()["a"][:, 1].tolist() == [-i for i in range(50)]
+    assert cols.last("b") == 49
+    # a whole run with blocks smaller than a chunk: the record and the report see every row
+    monkeypatch.setattr(recorder_module, "ROWS_PER_BLOCK", 64)
+    folder, fed = record_synthetic(tmp_path / "run", SyntheticSpec(cycles=450, movj_time=0.1), plots=False)
+    with AnyReader([folder]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/joint_states", "/seam/frames")]
+        rows = {"/joint_states": [], "/seam/frames": []}
+        for conn, _, raw in reader.messages(connections=conns):
+            rows[conn.topic].append(reader.deserialize(raw, conn.msgtype))
+    assert [list(m.position) for m in rows["/joint_states"]] == [list(s.q_act) for s in fed["cycle"]]
+    assert [m.seq for m in rows["/seam/frames"]] == [f.seq for _, f in fed["seam"]]
+    report = __import__("json").loads((folder / "report.json").read_text())
+    assert report["totals"]["cycles"] == 450
+    assert report["totals"]["following_error_rad"]["joint_2_l"]["max"] == max(abs(s.following_error[1]) for s in fed["cycle"])

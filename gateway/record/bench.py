@@ -65,7 +65,7 @@ def run(cycles: int, chunk: float, flush: float, compression: str, report: bool)
     return {"cycles": cycles, "tap_us": t_tap / cycles * 1e6, "cycle_us": t_cycle / cycles * 1e6,
             "total_us": (t_tap + t_cycle) / cycles * 1e6, "worst_cycle_ms": worst * 1e3, "close_s": t_close,
             "mcap_bytes_per_cycle": size / cycles, "log_bytes_per_cycle": log / cycles,
-            "memory_bytes_per_cycle": rec._c.nbytes / rec._c.capacity}
+            "memory_bytes_per_cycle": rec._c.nbytes_per_row}
 
 
 def main(argv=None) -> None:

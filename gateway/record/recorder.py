@@ -45,6 +45,7 @@ from .rundata import RunData, meta_json, move_dict
 from .sample import CycleSample
 
 RUN_FILES = ("can.log", "run.mcap", "metadata.yaml", "report.json")
+ROWS_PER_BLOCK = 16384           # cycles per column block (~10 MB with 6 joints)
 LEVELS = {"ok": 0, "info": 0, "warn": 1, "warning": 1, "error": 2, "fault": 2, "stale": 3}
 
 
@@ -132,8 +133,8 @@ class RunRecorder:
         self.meta = self._meta(channel)
         self._open_segment()
 
-        self._c = Columns(_cycle_spec(self.n))
-        self._f = Columns(SEAM_SPEC, capacity=1024)
+        self._c = Columns(_cycle_spec(self.n), block=ROWS_PER_BLOCK)
+        self._f = Columns(SEAM_SPEC, block=max(ROWS_PER_BLOCK // 4, 16))
         self._layout: CycleLayout | None = None
         self._seam_layout = SeamLayout(self._channels["/seam/frames"], sensor_frame)
         self._truth_layout = SeamLayout(self._channels["/seam/truth_frames"], sensor_frame)
@@ -385,24 +386,25 @@ class RunRecorder:
 
     def _write_chunk(self, final: bool = False) -> None:
         self._write_meta()
-        c, mc = self._c, self._mcap
-        k0, k1 = self._chunk_row, c.n
+        mc = self._mcap
+        k0, k1 = self._chunk_row, self._c.n
         f0, f1 = self._chunk_frame, self._f.n
-        self._diagnose(k0, k1)
+        c = self._c.slice(k0, k1)            # this chunk's cycles, rows 0..K
+        self._diagnose(c)
         if k1 == k0 and f1 == f0 and not self._sparse:
             return
         sparse = []                       # (log ns, topic, record bytes)
         if f1 > f0:
-            fl = self._f
-            log = self.epoch_ns + np.round(fl.t[f0:f1] * 1e9).astype(np.int64)
-            stamp = self.epoch_ns + np.round(fl.t_capture[f0:f1] * 1e9).astype(np.int64)
-            raw = self._seam_layout.fill(fl, f0, f1, log, stamp, self._seq["/seam/frames"]).tobytes()
+            fl = self._f.slice(f0, f1)
+            log = self.epoch_ns + np.round(fl.t * 1e9).astype(np.int64)
+            stamp = self.epoch_ns + np.round(fl.t_capture * 1e9).astype(np.int64)
+            raw = self._seam_layout.fill(fl, 0, f1 - f0, log, stamp, self._seq["/seam/frames"]).tobytes()
             size = self._seam_layout.size
             sparse += [(int(log[i]), "/seam/frames", raw[i * size:(i + 1) * size]) for i in range(f1 - f0)]
             self._seq["/seam/frames"] += f1 - f0
         # messages stamped later than this chunk's last cycle (truth at future capture times) wait for
         # the chunk that covers their time, so each chunk's time range stays its own
-        horizon = math.inf if final else (float(c.t[k1 - 1]) if k1 > k0 else -math.inf)
+        horizon = math.inf if final else (float(c.t[-1]) if k1 > k0 else -math.inf)
         later = []
         for item in sorted(self._sparse, key=lambda x: x[0]):
             t, topic, make = item
@@ -418,8 +420,8 @@ class RunRecorder:
 
         index: dict[int, tuple[list, list]] = {}
         if k1 > k0:
-            log_ns = self.epoch_ns + np.round(c.t[k0:k1] * 1e9).astype(np.int64)
-            block = self._layout.fill(c, k0, k1, log_ns, self._seq[CYCLE_TOPICS[0]]).tobytes()
+            log_ns = self.epoch_ns + np.round(c.t * 1e9).astype(np.int64)
+            block = self._layout.fill(c, 0, k1 - k0, log_ns, self._seq[CYCLE_TOPICS[0]]).tobytes()
             for topic in CYCLE_TOPICS:
                 self._seq[topic] += k1 - k0
         else:
@@ -477,19 +479,18 @@ class RunRecorder:
         self._open_segment()
 
     # --- diagnostics (standard DiagnosticArray, for Foxglove's panel) ---------------------------------------
-    def _diagnose(self, k0: int, k1: int) -> None:
-        """Drive state changes in rows k0..k1, and the full picture every diagnostics_period."""
-        if k1 <= k0:
+    def _diagnose(self, c) -> None:
+        """Drive state changes in a chunk's cycles c, and the full picture every diagnostics_period."""
+        if not len(c.t):
             return
-        c = self._c
-        sw = c.statusword[k0:k1]
+        sw = c.statusword
         state = cia402_state(sw)
-        mode = c.mode[k0:k1]
-        code = c.error_code[k0:k1]
+        mode = c.mode
+        code = c.error_code
         key = np.concatenate([state.astype(np.int32), mode.astype(np.int32), code.astype(np.int32)], axis=1)
         prev = self._diag_last if self._diag_last is not None else np.full(key.shape[1], -1, np.int32)
         changed = np.any(key != np.vstack([prev[None], key[:-1]]), axis=1)
-        t = c.t[k0:k1]
+        t = c.t
         periodic = np.zeros(len(t), dtype=bool)
         while True:
             i = int(np.searchsorted(t, self._diag_due, side="left"))
@@ -505,7 +506,7 @@ class RunRecorder:
                 if not full and np.array_equal(key[i, j::self.n], before[j::self.n]):
                     continue
                 entries.append(self._drive_entry(j, int(sw[i, j]), int(state[i, j]), int(mode[i, j]),
-                                                 int(code[i, j]), float(c.following_error[k0 + i, j])))
+                                                 int(code[i, j]), float(c.following_error[i, j])))
             self._sparse.append((float(t[i]), "/diagnostics", lambda ns, e=entries: self._diag_cdr(ns, e)))
         self._diag_last = key[-1].copy()
 
