@@ -413,9 +413,15 @@ class Master:
             axis.controlword = 0x00 if axis.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) else 0x06 \
                 if axis.state is State.SWITCH_ON_DISABLED else axis.controlword
 
-    def enable(self) -> Feedback:
+    def enable(self, hold_torque=None) -> Feedback:
         """CiA-402 enabling from whatever state each drive is in (fault reset included), targets held at the
-        actual positions; returns once every axis is OPERATION ENABLED."""
+        actual positions; returns once every axis is OPERATION ENABLED.
+
+        ``hold_torque``: link N·m per axis sent as torque offset while enabling (the gravity torque), so an axis
+        holds its load the moment its brake opens instead of sagging until its integral has found it."""
+        if hold_torque is not None:
+            for k, a in enumerate(self._order):
+                a.torque_offset = _clamp16(hold_torque[k] / a.torque_per_mille)
         deadline_per_step = self.config.state_timeout
         since = {a.node: (self.t, a.state) for a in self._order}
         fb = None

@@ -170,7 +170,9 @@ class Rig:
             master = self.master
             master.boot()
             master.start()
-            master.enable()
+            # the drives take the arm over from the brakes holding its weight (gravity as torque offset)
+            hold = self.robot.dynamics().gravity(master.feedback_positions) if opt.feedforward else None
+            master.enable(hold_torque=hold)
             stop_reason = self._loop()
         except MasterError as exc:
             stop_reason = str(exc)

@@ -500,8 +500,12 @@ int servo_do_step(ServoModel *m, double h) {
     memset(&r, 0, sizeof(r));
     r.mode = mode;
     r.inertia = p->motor_inertia + u->load_inertia / (p->gear_ratio * p->gear_ratio);
-    if ((mode == 1 || mode == 2) && !was_loop)  /* bumpless: the integral carries the present torque */
-        s->integral = p->vel_kp > 0 && p->vel_ti > 0 ? (s->torque - u->torque_offset) / p->vel_kp : 0.0;
+    /* Entering a loop: from torque control, bumpless (the integral carries the present torque); from torque
+     * off, the integral starts empty so the torque offset (a master's gravity feed-forward) holds the load
+     * the moment the brake opens, as a drive that preloads its holding torque does. */
+    if ((mode == 1 || mode == 2) && !was_loop)
+        s->integral = s->mode == 3 && p->vel_kp > 0 && p->vel_ti > 0 ? (s->torque - u->torque_offset) / p->vel_kp
+                                                                      : 0.0;
     if (mode == 1) {
         r.p0 = s->mode == 1 ? s->position_start : position; /* entering: from where the axis is */
         r.p1 = u->target_position;
