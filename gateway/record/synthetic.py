@@ -1,4 +1,4 @@
-"""A made-up but consistent run, for the recorder's tests and its benchmark (no plant, no master).
+"""A made-up but consistent run, for the recorder's and the report's tests (no plant, no master).
 
 A MOVJ from home to the start of a weld, then a MOVL along the seam with the arc on. The true seam weaves
 sideways (sine) and rises slowly; the correction follows it a few mm late (so the tracking error is known);

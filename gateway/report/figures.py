@@ -6,7 +6,7 @@ Definitions (what a test recomputes from run.mcap):
 - torque per joint: /joint_states effort (N·m, link side); peak = max |τ|; the motor's share in % of its
   rated torque is |τ| / gear ratio / rated torque;
 - TCP deviation of a move: |p_act − p_cmd| (/tcp/actual vs /tcp/command) over the cycles of the move
-  (CycleInfo.move = the move's index, t_start ≤ t ≤ t_end); MOVL line deviation: distance of p_act − correction
+  (CycleInfo.move = the move's index, t_start ≤ t ≤ t_end to 0.1 µs); MOVL line deviation: distance of p_act − correction
   from the straight line through the nominal command (p_cmd − correction) at the move's first and last
   cycle on its line segment;
 - tracking error (with ground truth): over the cycles with the arc on whose nearest point on the true seam

@@ -56,7 +56,8 @@ def summary_rows(report: dict) -> list[tuple[str, str]]:
         rows.append(("bus", f"{bus['frames']} frames, {_f(bus['frames_per_cycle_mean'], digits=1)} per cycle"))
     fl = tot["faults"]
     rows.append(("faults", f"{fl['count']} drive fault{'s' if fl['count'] != 1 else ''}"
-                           + (f", {fl['error_events']} error events" if fl["error_events"] else "")))
+                           + (f", {fl['error_events']} error event{'s' if fl['error_events'] != 1 else ''}"
+                              if fl["error_events"] else "")))
     rows.append(("late seam frames", str(tot["seam_frames"]["late"])))
     rows.append(("stop", tot["stop_reason"] or "program finished"))
     return rows
