@@ -40,6 +40,8 @@ TUNING = {0x2000: "pos_kp", 0x2001: "vel_kp", 0x2002: "vel_ti", 0x2003: "current
 # 0x6007 abort connection option code: what a lost master heartbeat does
 ABORT_NONE, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
 STANDSTILL_CYCLES = 5
+ACTUAL_VALUES = ((0x6041, 0), (0x6061, 0), (0x6062, 0), (0x6063, 0), (0x6064, 0), (0x606B, 0), (0x606C, 0),
+                 (0x6074, 0), (0x6077, 0), (0x6078, 0), (0x60F4, 0), (0x60FD, 0))
 
 
 class ServoDrive:
@@ -94,6 +96,7 @@ class ServoDrive:
         for key in ((0x608F, 1), (0x608F, 2), (0x6091, 1), (0x6091, 2), (0x6076, 0)):
             dev.on_write[key] = self._write_scaling(key)
         dev.on_nmt = self._nmt
+        self._install_actual_reads()
         dev.on_heartbeat_lost = self._master_lost
 
     def _write_mode(self, value) -> None:
@@ -560,26 +563,61 @@ class ServoDrive:
     _limited = False
 
     # ---- actual values into the dictionary --------------------------------------------------------------
-    def _publish(self, now: float) -> None:
+    # Each actual value is computed from the FMU's outputs. Every cycle only the ones a valid TPDO maps (and the
+    # statusword) are written into the dictionary; an SDO read computes its value fresh (on_read). Writing all
+    # twelve every cycle was a third of the plant's cycle.
+    def _actual(self, key) -> int:
         out = self.out
-        v = self.dev.values
         k = self._k_motor
-        shift = self._shift
-        raw = int(round(out[OUT_POSITION_ACTUAL] * k))
-        pos = raw + shift
-        demand = int(round(out[OUT_POSITION_DEMAND] * k)) + shift
-        v[(0x6064, 0)] = pos
-        v[(0x6063, 0)] = raw
-        v[(0x6062, 0)] = demand
-        v[(0x606C, 0)] = int(round(out[OUT_VELOCITY_ACTUAL] * k))
-        v[(0x606B, 0)] = int(round(out[OUT_VELOCITY_DEMAND] * k))
-        base = self._per_mille
-        v[(0x6077, 0)] = _i16(out[OUT_TORQUE_ACTUAL] * base)
-        v[(0x6074, 0)] = _i16(out[OUT_TORQUE_DEMAND] * base)
-        v[(0x6078, 0)] = _i16(out[OUT_CURRENT] * self._current_per_mille)
-        v[(0x60F4, 0)] = demand - pos if self.psm.drive_function_enabled else 0
-        v[(0x60FD, 0)] = 0x4 if out[OUT_LINK_POSITION] >= self.model.home_switch else 0
-        v[(0x6061, 0)] = int(self._mode)
+        index = key[0]
+        if index == 0x6064:
+            return int(round(out[OUT_POSITION_ACTUAL] * k)) + self._shift
+        if index == 0x6063:
+            return int(round(out[OUT_POSITION_ACTUAL] * k))
+        if index == 0x6062:
+            return int(round(out[OUT_POSITION_DEMAND] * k)) + self._shift
+        if index == 0x606C:
+            return int(round(out[OUT_VELOCITY_ACTUAL] * k))
+        if index == 0x606B:
+            return int(round(out[OUT_VELOCITY_DEMAND] * k))
+        if index == 0x6077:
+            return _i16(out[OUT_TORQUE_ACTUAL] * self._per_mille)
+        if index == 0x6074:
+            return _i16(out[OUT_TORQUE_DEMAND] * self._per_mille)
+        if index == 0x6078:
+            return _i16(out[OUT_CURRENT] * self._current_per_mille)
+        if index == 0x60F4:
+            if not self.psm.drive_function_enabled:
+                return 0
+            return int(round(out[OUT_POSITION_DEMAND] * k)) - int(round(out[OUT_POSITION_ACTUAL] * k))
+        if index == 0x60FD:
+            return 0x4 if out[OUT_LINK_POSITION] >= self.model.home_switch else 0
+        if index == 0x6061:
+            return int(self._mode)
+        return self._statusword()
+
+    def _install_actual_reads(self) -> None:
+        for key in ACTUAL_VALUES:
+            self.dev.on_read[key] = lambda key=key: self._actual(key)
+
+    def _live_keys(self) -> tuple:
+        """The actual values valid TPDOs map (rebuilt when the device recompiles its PDOs)."""
+        dev = self.dev
+        stamp = (id(dev._sync_tpdos), id(dev._event_tpdos))
+        if stamp != self._live_stamp:
+            keys = {key for p in dev._sync_tpdos + dev._event_tpdos for key in p.layout.keys}
+            self._live = tuple(key for key in ACTUAL_VALUES if key in keys and key != (0x6041, 0))
+            self._live_stamp = stamp
+        return self._live
+
+    _live_stamp = None
+    _live: tuple = ()
+
+    def _publish(self, now: float) -> None:
+        v = self.dev.values
+        actual = self._actual
+        for key in self._live_keys():
+            v[key] = actual(key)
         v[(0x6041, 0)] = self._statusword()
 
     def _statusword(self) -> int:

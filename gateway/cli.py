@@ -87,6 +87,14 @@ def default_bag() -> Path | None:
 
 
 def print_summary(result) -> None:
+    if result.folder is not None and (Path(result.folder) / "report.json").is_file():
+        import json
+        from gateway.report import format_summary
+        print(format_summary(json.loads((Path(result.folder) / "report.json").read_text())))
+        print(f"run folder  {result.folder}")
+        if not result.ok:
+            print(f"stopped     {result.stop_reason}")
+        return
     s = result.summary
     rows = [("run folder", str(result.folder) if result.folder else "-"),
             ("simulated", f"{result.sim_time:.2f} s in {result.cycles} cycles"),
@@ -167,9 +175,15 @@ def cmd_log_convert(args) -> int:
 
 
 def cmd_log_repair(args) -> int:
-    from gateway.record import repair
-    out = repair(Path(args.path))
-    print(f"repaired: {out}")
+    from gateway.record import repair_mcap
+    print(repair_mcap(Path(args.path)).describe())
+    return 0
+
+
+def cmd_report(args) -> int:
+    from gateway.report import rebuild_report
+    folder = rebuild_report(Path(args.folder))
+    print(f"report rebuilt from run.mcap: {folder}")
     return 0
 
 
@@ -262,6 +276,10 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("path")
     lr.set_defaults(fn=cmd_log_repair)
 
+    rr = sub.add_parser("report", help="rebuild a run folder's report (report.json, report.md, plots) from run.mcap")
+    rr.add_argument("folder")
+    rr.set_defaults(fn=cmd_report)
+
     bl = sub.add_parser("busload", help="bus load per cycle of the CSP configuration, and whether it fits",
                         description="Bus load of SYNC + one RPDO and one TPDO per axis per cycle, from the PDO maps "
                                     "and the CAN frame length (nominal and worst-case bit stuffing).")
@@ -300,8 +318,15 @@ def _known_errors() -> tuple[type, ...]:
     from robots import RobotError
     from drives.plant import PlantError
     from drives.device import DeviceError
+    from gateway.faults import FaultSpecError
+    from gateway.logs import LogError
     errors = [BusSpecError, MasterError, ProgramError, RigError, RobotError, PlantError, DeviceError, UsageError,
-              FileNotFoundError, IsADirectoryError, PermissionError]
+              FaultSpecError, LogError, FileNotFoundError, IsADirectoryError, PermissionError]
+    try:
+        from gateway.record import RecordError
+        errors.append(RecordError)
+    except ImportError:
+        pass
     try:
         from gateway.recordings import RecordingError, SeamDescriptionError
         errors += [RecordingError, SeamDescriptionError]

@@ -1,21 +1,76 @@
-"""python-can's ``virtual`` interface with a cheaper copy per receiver.
+"""python-can's ``virtual`` interface with a cheaper copy per receiver and a cheaper queue.
 
-``VirtualBus.send`` deep-copies each frame for every other instance on the channel (~7 µs a frame, DESIGN.md §7),
-which is most of a lockstep cycle's cost. This subclass shares python-can's channel registry, so it talks to
-plain ``VirtualBus`` instances (the ``canopen`` library's, a user's) exactly as they talk to each other; it only
-builds each receiver's copy with the Message constructor instead of ``deepcopy``, and answers a non-blocking
-``recv(0)`` without the blocking machinery. Both are the bulk of the in-process cycle's bus cost.
+``VirtualBus.send`` deep-copies each frame for every other instance on the channel (~7 µs a frame, DESIGN.md §7)
+and every put/get goes through a locked condition: most of a lockstep cycle's cost. This subclass shares
+python-can's channel registry, so it talks to plain ``VirtualBus`` instances (the ``canopen`` library's, a
+user's) exactly as they talk to each other. It builds each receiver's copy with the Message constructor instead
+of ``deepcopy``, and its own receive queue takes frames without the lock unless its owner is blocked waiting.
 """
 from __future__ import annotations
 
 import queue
+import threading
 import time
 
 from can import CanOperationError, Message
-from can.interfaces.virtual import VirtualBus
+from can.interfaces.virtual import VirtualBus, channels, channels_lock
+
+
+class _FastQueue(queue.Queue):
+    """An unbounded receive queue: ``put`` appends without the lock and only notifies a getter that waits.
+
+    A getter marks itself waiting under the lock and looks at the deque again before it sleeps, so a frame
+    appended in between is never missed (deque operations are atomic under the GIL)."""
+
+    def __init__(self):
+        super().__init__(0)
+        self._waiting = 0
+
+    def put(self, item, block=True, timeout=None):
+        self.queue.append(item)
+        if self._waiting:
+            with self.not_empty:
+                self.not_empty.notify()
+
+    def put_nowait(self, item):
+        self.put(item)
+
+    def get(self, block=True, timeout=None):
+        try:
+            return self.queue.popleft()
+        except IndexError:
+            if not block:
+                raise queue.Empty from None
+        end = None if timeout is None else time.monotonic() + timeout
+        with self.not_empty:
+            self._waiting += 1
+            try:
+                while not self.queue:
+                    left = None if end is None else end - time.monotonic()
+                    if left is not None and left <= 0:
+                        raise queue.Empty
+                    self.not_empty.wait(left)
+                return self.queue.popleft()
+            finally:
+                self._waiting -= 1
+
+    def qsize(self):
+        return len(self.queue)
+
+    def empty(self):
+        return not self.queue
 
 
 class LeanVirtualBus(VirtualBus):
+    def __init__(self, channel="channel-0", receive_own_messages: bool = False, **kwargs):
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages, **kwargs)
+        # swap python-can's queue for ours in the channel's list of receivers
+        with channels_lock:
+            fast = _FastQueue()
+            members = channels[self.channel_id]
+            members[members.index(self.queue)] = fast
+            self.queue = fast
+
     def send(self, msg: Message, timeout: float | None = None) -> None:
         self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
@@ -40,8 +95,6 @@ class LeanVirtualBus(VirtualBus):
     def recv(self, timeout: float | None = None) -> Message | None:
         if timeout == 0 and not self._filters:
             self._check_if_open()
-            # deque.popleft is atomic under the GIL; a getter blocked in another thread re-checks the deque
-            # when woken, so skipping the queue's condition here is safe for this unbounded queue
             try:
                 return self.queue.queue.popleft()
             except IndexError:

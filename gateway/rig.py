@@ -169,6 +169,8 @@ class Rig:
             self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
             master = self.master
             master.boot()
+            if self.recorder is not None:
+                self.recorder.boot_done()
             master.start()
             # the drives take the arm over from the brakes holding its weight (gravity as torque offset)
             hold = self.robot.dynamics().gravity(master.feedback_positions) if opt.feedforward else None
@@ -194,7 +196,8 @@ class Rig:
         if opt.out is None:
             return
         from gateway.record import RunRecorder
-        self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel)
+        self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel,
+                                    bitrate=self.spec.bitrate or 1_000_000)
 
     def _loop(self) -> str | None:
         opt = self.options
@@ -225,7 +228,7 @@ class Rig:
             if opt.observer is not None:
                 opt.observer(cmd, fb, q_act)
             if rec is not None:
-                rec.cycle(_sample(fb, cmd, q_act, kin, self.plant, master))
+                rec.cycle(_sample(fb, cmd, q_act, kin, self.plant, master, tau_ff))
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
                     rec.move(runner.moves[moves_seen])
                     moves_seen += 1
@@ -263,14 +266,18 @@ class Rig:
         return out
 
 
-def _sample(fb, cmd, q_act, kin, plant, master):
+def _sample(fb, cmd, q_act, kin, plant, master, tau_ff):
     from gateway.record import CycleSample
     return CycleSample(
         t=fb.t, q_cmd=cmd.q, q_act=q_act, qd_act=plant.qd if plant is not None else fb.velocity,
-        tau_act=fb.torque, statusword=fb.statusword, mode=[8] * len(fb.statusword),
+        tau_act=fb.torque, statusword=fb.statusword, mode=_CSP_MODES[:len(fb.statusword)],
         following_error=cmd.q - q_act, tcp_cmd=cmd.pose, tcp_act=kin.fk(q_act), correction=cmd.correction,
-        move=cmd.move, kind=cmd.kind, path_distance=cmd.path_distance, arc_on=cmd.arc_on, late=fb.late,
-        compute=master.stats.cycle_compute[-1] if master.stats.cycle_compute else 0.0)
+        move=cmd.move, kind=cmd.kind, segment=cmd.segment, path_distance=cmd.path_distance, arc_on=cmd.arc_on,
+        late_frames=fb.late, compute_time=master.stats.cycle_compute[-1] if master.stats.cycle_compute else 0.0,
+        qd_cmd=cmd.qd, tau_cmd=tau_ff)
+
+
+_CSP_MODES = (8,) * 64
 
 
 class _Progress:
