@@ -18,6 +18,7 @@ class Router:
         self.bus = bus
         self.on_sync = on_sync
         self.devices: list = []
+        self._tx = can.Message(is_extended_id=False, check=False)
         self._routes: dict[int, object] = {}
         self._sync_ids: frozenset[int] = frozenset()
 
@@ -76,8 +77,13 @@ class Router:
 
     def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
         """What devices transmit through; ``timestamp`` (virtual bus) is the simulated time of the frame."""
-        self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False,
-                                  timestamp=time.time() if timestamp is None else timestamp, check=False))
+        # one Message reused: every bus copies or serialises the frame inside send()
+        msg = self._tx
+        msg.arbitration_id = cob_id
+        msg.data = data
+        msg.dlc = len(data)
+        msg.timestamp = time.time() if timestamp is None else timestamp
+        self.bus.send(msg)
 
 
 class RouterThread:

@@ -89,6 +89,7 @@ class Axis:
     target: int = 0                     # increments
     torque_offset: int = 0              # ‰
     velocity: float = 0.0               # rad/s, estimated from positions
+    q_prev: float | None = None         # rad, last cycle's position (for the estimate)
     last_heartbeat: float = math.nan
     nmt_state: str = ""
     lost: bool = False                  # stopped answering: not waited for any more
@@ -156,6 +157,7 @@ class Master:
         self._last_rx = 0.0
         self._missed_run = 0
         self._wired = hasattr(self.bus, "advance")
+        self._tx = can.Message(is_extended_id=False, check=False)
         self.bus_load = bus_load(self.layout, len(self.config.nodes), self.config.cycle, self.config.bitrate,
                                  self.config.heartbeat_period)
 
@@ -173,8 +175,12 @@ class Master:
 
     # ---- frames -------------------------------------------------------------------------------------------
     def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
-        msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False,
-                          timestamp=time.time() if timestamp is None else timestamp)
+        # one Message reused: a bus copies or serialises a frame in send(), the tap formats it at once
+        msg = self._tx
+        msg.arbitration_id = cob_id
+        msg.data = data
+        msg.dlc = len(data)
+        msg.timestamp = time.time() if timestamp is None else timestamp
         self.bus.send(msg)
         if self.tap is not None:
             self.tap(msg, False)
@@ -456,18 +462,20 @@ class Master:
         While a stop is in progress the drives get quick stop and the targets are ignored.
         """
         if targets is not None and not self.stopping:
-            mode = self.config.mode
-            for k, a in enumerate(self._order):
-                if mode == Mode.CYCLIC_SYNC_TORQUE:
-                    a.target = _clamp16(targets[k] / a.torque_per_mille)
-                else:
-                    a.target = int(round(targets[k] * a.increments_per_rad))
+            values = targets.tolist() if hasattr(targets, "tolist") else list(targets)
+            if self.config.mode == Mode.CYCLIC_SYNC_TORQUE:
+                for a, x in zip(self._order, values):
+                    a.target = _clamp16(x / a.torque_per_mille)
+            else:
+                for a, x in zip(self._order, values):
+                    a.target = int(round(x * a.increments_per_rad))
         if raw is not None and not self.stopping:
             for k, a in enumerate(self._order):
                 a.target = int(raw[k])
         if torque_ff is not None and not self.stopping:
-            for k, a in enumerate(self._order):
-                a.torque_offset = _clamp16(torque_ff[k] / a.torque_per_mille)
+            values = torque_ff.tolist() if hasattr(torque_ff, "tolist") else list(torque_ff)
+            for a, x in zip(self._order, values):
+                a.torque_offset = _clamp16(x / a.torque_per_mille)
         fb = self._exchange()
         self._watch()
         return fb
@@ -511,17 +519,17 @@ class Master:
         self.stats.cycles += 1
         self.stats.late_frames += late
         order = self._order
-        pos = np.fromiter((a.position / a.increments_per_rad for a in order), float, len(order))
-        vel = np.empty(len(order))
-        for k, a in enumerate(order):
-            q = pos[k]
-            if self.cycles > 1:
-                a.velocity = (q - a._q_prev) / T if hasattr(a, "_q_prev") else 0.0
-            a._q_prev = q
-            vel[k] = a.velocity
-        torque = np.fromiter((a.torque * a.torque_per_mille for a in order), float, len(order))
+        pos, vel, torque = [], [], []
+        for a in order:
+            q = a.position / a.increments_per_rad
+            a.velocity = (q - a.q_prev) / T if a.q_prev is not None else 0.0
+            a.q_prev = q
+            pos.append(q)
+            vel.append(a.velocity)
+            torque.append(a.torque * a.torque_per_mille)
         self.stats.cycle_compute.append(compute + (time.perf_counter() - t_collect))
-        return Feedback(self.t, pos, vel, torque, [a.statusword for a in order], [a.state for a in order], late)
+        return Feedback(self.t, np.array(pos), np.array(vel), np.array(torque), [a.statusword for a in order],
+                        [a.state for a in order], late)
 
     def _collect(self, deadline_wall: float) -> int:
         """Receive until every axis's TPDO of this cycle is in (or the deadline); returns how many are late."""
