@@ -15,6 +15,7 @@ the same data the plant is built from, so the compensation here is as good as th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,13 +43,22 @@ class FeedForwardModel:
                    a(lambda d: d.friction.coulomb), a(lambda d: d.friction.static),
                    a(lambda d: d.friction.stribeck_velocity), a(lambda d: d.friction.viscous))
 
-    def motor_side(self, qd, qdd) -> np.ndarray:
-        """Link N·m the motor spends on its own inertia and the reducer friction."""
-        n = self.gear
-        w = n * qd
-        friction = np.tanh(w / FRICTION_SMOOTHING) * (self.coulomb + (self.static - self.coulomb)
-                                                       * np.exp(-(w / self.stribeck) ** 2)) + self.viscous * w
-        return n * (self.rotor_inertia * n * qdd + friction)
+    def motor_side(self, qd, qdd) -> list[float]:
+        """Link N·m the motor spends on its own inertia and the reducer friction (scalar math: 6 joints, and
+        numpy's per-call cost would be most of the time)."""
+        out = []
+        for n, jm, fc, fs, vs, b, v, a in zip(self._gear, self._jm, self._fc, self._fs, self._vs, self._b,
+                                              qd, qdd):
+            w = n * v
+            x = w / vs
+            friction = math.tanh(w / FRICTION_SMOOTHING) * (fc + (fs - fc) * math.exp(-x * x)) + b * w
+            out.append(n * (jm * n * a + friction))
+        return out
+
+    def __post_init__(self):
+        for name, array in (("_gear", self.gear), ("_jm", self.rotor_inertia), ("_fc", self.coulomb),
+                            ("_fs", self.static), ("_vs", self.stribeck), ("_b", self.viscous)):
+            object.__setattr__(self, name, array.tolist())
 
 
 class FeedForward:
@@ -68,7 +78,9 @@ class FeedForward:
         target = q + tau / self.model.stiffness if self.deflection_on else np.asarray(q, dtype=float)
         if not self.torque_on:
             return target, np.zeros_like(tau)
-        return target, tau + self.model.motor_side(np.asarray(qd), np.asarray(qdd))
+        qd = qd.tolist() if hasattr(qd, "tolist") else list(qd)
+        qdd = qdd.tolist() if hasattr(qdd, "tolist") else list(qdd)
+        return target, tau + np.array(self.model.motor_side(qd, qdd))
 
     def link_estimate(self, q_encoder, tau_link) -> np.ndarray:
         """The controller's estimate of the true link angles from encoder positions and the gear torques."""
