@@ -63,6 +63,7 @@ class Device:
         self.rpdos = [pdos.Pdo("rx", n) for n in range(1, pdos.COUNT + 1)]
         self._sync_tpdos: list[pdos.Pdo] = []
         self._event_tpdos: list[pdos.Pdo] = []
+        self.pdo_generation = 0
         self._rpdo_by_cob: dict[int, pdos.Pdo] = {}
         self._latched: list[pdos.Pdo] = []
         self._hb_next = float("inf")
@@ -141,6 +142,7 @@ class Device:
         self._index_pdos()
 
     def _index_pdos(self) -> None:
+        self.pdo_generation += 1          # tells the application its PDO configuration may have changed
         self._sync_tpdos = [p for p in self.tpdos if p.valid and p.synchronous]
         self._event_tpdos = [p for p in self.tpdos if p.valid and p.event_driven]
         self._rpdo_by_cob = {p.cob_id: p for p in self.rpdos if p.valid}

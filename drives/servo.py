@@ -603,7 +603,7 @@ class ServoDrive:
     def _live_keys(self) -> tuple:
         """The actual values valid TPDOs map (rebuilt when the device recompiles its PDOs)."""
         dev = self.dev
-        stamp = (id(dev._sync_tpdos), id(dev._event_tpdos))
+        stamp = dev.pdo_generation
         if stamp != self._live_stamp:
             keys = {key for p in dev._sync_tpdos + dev._event_tpdos for key in p.layout.keys}
             self._live = tuple(key for key in ACTUAL_VALUES if key in keys and key != (0x6041, 0))

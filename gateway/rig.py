@@ -215,6 +215,7 @@ class Rig:
         rec = self.recorder
         tail = 0
         moves_seen = 0
+        due = None            # the command the drives are to have reached at this cycle's SYNC (sent last cycle)
         while True:
             correction = self.tracker.correction() if self.tracker is not None else None
             cmd = runner.step(correction)
@@ -228,7 +229,11 @@ class Rig:
             if opt.observer is not None:
                 opt.observer(cmd, fb, q_act)
             if rec is not None:
-                rec.cycle(_sample(fb, cmd, q_act, kin, self.plant, master, tau_ff))
+                # CSP: a target sent before SYNC k is the drive's demand at SYNC k+1: record the command
+                # against the state it is due at, so following errors are the drives', not the cycle's delay
+                if due is not None:
+                    rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1]))
+                due = (cmd, tau_ff)
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
                     rec.move(runner.moves[moves_seen])
                     moves_seen += 1
