@@ -32,6 +32,7 @@ its own time so that capture times read directly on its clock); it wraps after 2
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,7 +116,7 @@ class SeamSensor:
     """The sensor node: its description (constant), its source (a WorldSeam or a Playback) and the run's state."""
 
     def __init__(self, description: SensorDescription, source: "WorldSeam | Playback", robot, *,
-                 tool: Pose | None = None, keep_log: bool = True):
+                 tool: Pose | None = None, log_size: int = 10_000):
         if not isinstance(source, (WorldSeam, Playback)):
             raise SeamSensorError(f"seam sensor source must be a WorldSeam or a Playback, not {type(source).__name__}")
         self.description = description
@@ -127,8 +128,7 @@ class SeamSensor:
         self._flange_to_meas = self.tool * description.tcp_to_measuring(self.tool)
         self._rng = np.random.default_rng(description.seed)
         self.od = OdModel.from_eds(SEAM_SENSOR_EDS)
-        self.keep_log = keep_log
-        self.log: list[Capture] = []
+        self.log: deque[Capture] = deque(maxlen=log_size)     # the latest profiles (all of a short run)
         self.dev: Device | None = None
         self.plant = None
         self._measuring = False
@@ -186,6 +186,8 @@ class SeamSensor:
     def begin(self, at: float | None = None) -> None:
         """Restart the capture schedule at plant time ``at`` (s; default now): the first profile, and in
         playback the recording's ``t_ref``, fall on that instant."""
+        if self.plant is None:
+            raise SeamSensorError("begin() before attach(): the sensor runs on a plant's time")
         us = self.plant.time_us if at is None else int(round(at * 1e6))
         self._begin_us = us
         self._restart(us)
@@ -232,7 +234,6 @@ class SeamSensor:
         self._hint = -1
         self._pending.clear()
         if self.mode == MODE_PLAYBACK:
-            self._i = 0
             pb = self.source
             self._cap_us = start_us + np.round((pb.t - pb.t_ref) * 1e6).astype(np.int64)
             self._i = int(np.searchsorted(self._cap_us, start_us, side="left"))
@@ -291,8 +292,7 @@ class SeamSensor:
         else:
             stats[(0x2010, 3)] = (stats[(0x2010, 3)] + 1) & 0xFFFFFFFF
             stats[(0x2010, 4)] = REASON_CODES.get(c.reason, 0)
-        if self.keep_log:
-            self.log.append(c)
+        self.log.append(c)
 
     def _send_due(self, now: int) -> None:
         v = self.dev.values

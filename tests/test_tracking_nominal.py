@@ -2,6 +2,7 @@
 world from recorded or nominal sensor poses."""
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,8 +10,10 @@ import pytest
 import robots
 from drives.sensors import DEFAULT_SENSOR, SensorDescription
 from gateway.motion import parse_program
-from gateway.recordings import SeamDescription, make_recording, read_seam
-from gateway.tracking import NominalPath, NominalPathError, WorldSeamSourceError, world_seam_from_track
+from gateway.recordings import SeamDescription, SeamRecordingError, make_recording, read_seam
+from gateway.tracking import NominalPath, NominalPathError, SeamSetup, WorldSeamSourceError, world_seam_from_track
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "recordings"
 
 PROGRAM = """
 program: nominal_test
@@ -119,3 +122,20 @@ def test_a_recording_without_poses_is_put_on_the_nominal_path(made, nominal):
     assert np.allclose(ws.points, world_seam_from_track(track).points, atol=1e-9)
     with pytest.raises(WorldSeamSourceError, match="no sensor poses; give the nominal path"):
         world_seam_from_track(bare)
+
+
+def test_seam_setup_from_program_and_recording(made, nominal):
+    track, path, _ = made
+    setup = SeamSetup.prepare(None, None, track.path, nominal=nominal)
+    assert setup.sensor.node_id == 0x20 and setup.truth is not None
+    assert np.allclose(setup.world.points, world_seam_from_track(track).points)
+    tracker = setup.tracker(cycle=2e-3)
+    assert tracker.cycle == 2e-3 and tracker.nominal is nominal
+    t = np.arange(3.0)
+    f = setup.figures(t, track.truth.world[[10, 20, 30]] + [0.0, 0.0, 1e-4], np.ones(3, bool))
+    assert f["height"]["max"] == pytest.approx(0.1) and f["lateral"]["max"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_seam_setup_refuses_a_bag_that_is_not_a_seam_recording(nominal):
+    with pytest.raises(SeamRecordingError, match="robot_localization__test1.bag: not a seam recording"):
+        SeamSetup.prepare(None, None, SHARED / "ros1" / "robot_localization__test1.bag", nominal=nominal)

@@ -247,7 +247,7 @@ def test_dropout_is_held_then_stops_with_the_reason(sensor):
     assert tr.stop_reason is None
     while tr.stop_reason is None and feed.d < 0.2:
         feed.step(arc=True, valid=lambda d: d < gone)
-        kinds.append(tr.trace[-1].kind)
+        kinds.append(tr.last.kind)
     # fitted up to the data's end, extrapolated over the bridge, then the stop
     assert "extrapolate" in kinds and kinds[-1] == "lost"
     bridge = tr.config.queue.bridge
@@ -273,5 +273,9 @@ def test_config_errors():
         TrackerConfig(mode="fast")
     with pytest.raises(TrackerError, match="max_rate"):
         TrackerConfig(max_rate=0.0)
+    with pytest.raises(TrackerError, match="median_width 8 must be a positive odd number"):
+        QueueOptions(median_width=8)
+    with pytest.raises(TrackerError, match="bridge -0.01 m must be >= 0"):
+        QueueOptions(bridge=-0.01)
     with pytest.raises(TrackerError, match="shorter than the sensor latency"):
         SeamTracker(straight_path(), SensorDescription.from_yaml(DEFAULT_SENSOR), TrackerConfig(history=0.005))

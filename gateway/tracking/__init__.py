@@ -16,12 +16,13 @@ from .metrics import ErrorFigures, MetricsError, SeamErrors, TrueSeam
 from .nominal import ArcInterval, NominalPath, NominalPathError
 from .pose_history import PoseHistory, tcp_from_encoders
 from .seam_queue import Estimate, QueueOptions, SeamQueue
+from .setup import SeamSetup
 from .tracker import MODES, SeamTracker, TraceRow, TrackerConfig, TrackerError, TrackerStats
 from .world_seam import WorldSeamSourceError, nominal_capture_poses, world_seam_from_track
 
 __all__ = [
     "ArcInterval", "ErrorFigures", "Estimate", "MODES", "MetricsError", "NominalPath", "NominalPathError",
     "PoseHistory", "QueueOptions", "SeamErrors", "SeamFrameDecoder", "SeamFrameError", "SeamQueue",
-    "SeamTracker", "SensorFrame", "TraceRow", "TrackerConfig", "TrackerError", "TrackerStats", "TrueSeam",
+    "SeamSetup", "SeamTracker", "SensorFrame", "TraceRow", "TrackerConfig", "TrackerError", "TrackerStats", "TrueSeam",
     "WorldSeamSourceError", "nominal_capture_poses", "sync_sensor_clock", "tcp_from_encoders", "world_seam_from_track",
 ]

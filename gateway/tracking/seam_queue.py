@@ -33,6 +33,10 @@ from numpy.lib.stride_tricks import sliding_window_view
 FIT, BRIDGE, EXTRAPOLATE, LEAD_IN, LOST = "fit", "bridge", "extrapolate", "lead-in", "lost"
 
 
+class TrackerError(ValueError):
+    """A tracker (or its queue) set up with values that cannot work; one line."""
+
+
 @dataclass(frozen=True)
 class QueueOptions:
     median_width: int = 9           # entries in the running median (odd)
@@ -46,12 +50,14 @@ class QueueOptions:
 
     def __post_init__(self):
         if self.median_width < 1 or self.median_width % 2 == 0:
-            raise ValueError(f"median_width {self.median_width} must be a positive odd number of entries")
+            raise TrackerError(f"median_width {self.median_width} must be a positive odd number of entries")
         if not 0 < self.spatter_min <= self.spatter_max:
-            raise ValueError(f"spatter_min {self.spatter_min!r} m must be > 0 and <= spatter_max {self.spatter_max!r} m")
-        for name in ("spatter_k", "window", "bridge", "lead_in"):
+            raise TrackerError(f"spatter_min {self.spatter_min!r} m must be > 0 and <= spatter_max {self.spatter_max!r} m")
+        if not self.window > 0 or self.min_points < 1:
+            raise TrackerError(f"window {self.window!r} m must be > 0 and min_points {self.min_points!r} >= 1")
+        for name in ("spatter_k", "bridge", "lead_in"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} {getattr(self, name)!r} m must be >= 0")
+                raise TrackerError(f"{name} {getattr(self, name)!r} m must be >= 0")
 
 
 @dataclass(frozen=True)

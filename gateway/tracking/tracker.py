@@ -41,13 +41,9 @@ import robots
 from .frames import SensorFrame
 from .nominal import NominalPath
 from .pose_history import PoseHistory
-from .seam_queue import EXTRAPOLATE, FIT, LOST, QueueOptions, SeamQueue
+from .seam_queue import EXTRAPOLATE, FIT, LOST, QueueOptions, SeamQueue, TrackerError
 
 MODES = ("queue", "naive", "off")
-
-
-class TrackerError(ValueError):
-    """A tracker set up with values that cannot work; one line."""
 
 
 @dataclass(frozen=True)
@@ -95,7 +91,7 @@ class SeamTracker:
     """The tracker's state; the nominal path and the sensor description are its constant model."""
 
     def __init__(self, nominal: NominalPath, sensor, config: TrackerConfig | None = None, *, cycle: float = 1e-3,
-                 tool: robots.Pose | None = None, keep_trace: bool = True):
+                 tool: robots.Pose | None = None, keep_trace: bool = False):
         self.nominal = nominal
         self.sensor = sensor
         self.config = config or TrackerConfig()
@@ -112,7 +108,8 @@ class SeamTracker:
         self.queue = SeamQueue(self.config.queue)
         self.stats = TrackerStats()
         self.keep_trace = keep_trace
-        self.trace: list[TraceRow] = []
+        self.trace: list[TraceRow] = []       # every cycle's row, if keep_trace (tests, plots of short runs)
+        self.last: TraceRow | None = None
         self.stop_reason: str | None = None
         self._d_last = math.nan
         self._d_prev = math.nan
@@ -206,8 +203,9 @@ class SeamTracker:
                 target, ff = est.offset, est.slope * speed
         if kind != "idle":
             c, v = self._bounded(target, ff)
+        self.last = TraceRow(self._t_last + self.cycle, d_next, kind, c, v)
         if self.keep_trace:
-            self.trace.append(TraceRow(self._t_last + self.cycle, d_next, kind, c, v))
+            self.trace.append(self.last)
         return c, v
 
     def _bounded(self, target: np.ndarray, ff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
