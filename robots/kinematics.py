@@ -237,9 +237,32 @@ class Kinematics:
         limits and nearer q_near than half the branch margin (opw.branch_of: no other branch can come that
         close); otherwise, near a singularity or a branch change, all eight are searched. Either way the result
         is the nearest-branch rule's; search_all=True always searches all eight (the reference)."""
-        par = self.robot.opw
-        if par is None:
+        if self.robot.opw is None:
             return self.ik_dls(pose, np.asarray(q_near, dtype=float))
+        q, Rt, pt = self._ik_analytic(pose, q_near, search_all)
+        if not polish:
+            return q
+        pin.forwardKinematics(self.model, self.data, q)
+        if self._placement_ok(pin.updateFramePlacement(self.model, self.data, self._tcp), Rt, pt, _POLISH_TOL):
+            return q
+        return self.ik_dls(pose, q, tol=_POLISH_TOL, max_iter=5)
+
+    def ik_jacobian(self, pose: Pose, q_near) -> tuple[np.ndarray, np.ndarray]:
+        """ik(pose, q_near) and jacobian() at its answer: the per-cycle call of a Cartesian controller. The
+        polish's residual check reads the TCP placement of the Jacobian's own forward pass (one pass less)."""
+        if self.robot.opw is None:
+            q = self.ik_dls(pose, np.asarray(q_near, dtype=float))
+            return q, self.jacobian(q)
+        q, Rt, pt = self._ik_analytic(pose, q_near, False)
+        J = pin.computeFrameJacobian(self.model, self.data, q, self._tcp, _LWA)
+        if self._placement_ok(pin.updateFramePlacement(self.model, self.data, self._tcp), Rt, pt, _POLISH_TOL):
+            return q, J
+        q = self.ik_dls(pose, q, tol=_POLISH_TOL, max_iter=5)
+        return q, self.jacobian(q)
+
+    def _ik_analytic(self, pose: Pose, q_near, search_all: bool):
+        """The nearest-branch OPW answer (array, before any polish) with the pose as nested floats."""
+        par = self.robot.opw
         qn = q_near.tolist() if isinstance(q_near, np.ndarray) else [float(v) for v in q_near]
         Rt, pt = pose.R.tolist(), pose.p.tolist()
         R, p = self._flange_of(Rt, pt)
@@ -260,10 +283,7 @@ class Kinematics:
                     raise IKError(_unreachable_message(geo))
                 _, _, inside = self._wrap(q_all, np.array(qn))
                 raise IKError(self._limits_message(q_all, inside))
-        q = np.array(best)
-        if not polish or self._residual_ok_l(q, Rt, pt, _POLISH_TOL):
-            return q
-        return self.ik_dls(pose, q, tol=_POLISH_TOL, max_iter=5)
+        return np.array(best), Rt, pt
 
     def _flange_of(self, Rt, pt):
         """Flange rotation and position (nested floats) of a TCP pose given as nested floats: R·R_toolᵀ and
@@ -321,13 +341,14 @@ class Kinematics:
         return self.ik_dls(pose, q, tol=tol, max_iter=max_iter)
 
     def _residual_ok(self, pose: Pose, q, tol: float) -> bool:
-        return self._residual_ok_l(np.asarray(q, dtype=float), pose.R.tolist(), pose.p.tolist(), tol)
+        M = self._frame(q, self._tcp)
+        return self._placement_ok(M, pose.R.tolist(), pose.p.tolist(), tol)
 
-    def _residual_ok_l(self, q: np.ndarray, Rt, pt, tol: float) -> bool:
-        # entries of R differ by about the rotation error (rad) for small errors: no log needed. Floats: a
-        # dozen comparisons cost less than numpy's abs/max calls on 3-vectors
-        pin.forwardKinematics(self.model, self.data, q)
-        M = pin.updateFramePlacement(self.model, self.data, self._tcp)
+    @staticmethod
+    def _placement_ok(M: pin.SE3, Rt, pt, tol: float) -> bool:
+        """Every entry of M's translation and rotation within tol of pt, Rt (floats). Entries of R differ by
+        about the rotation error (rad) for small errors: no log needed. A dozen float comparisons cost less
+        than numpy's abs/max calls on 3-vectors."""
         for a, b in zip(M.translation.tolist(), pt):
             if not abs(a - b) <= tol:
                 return False

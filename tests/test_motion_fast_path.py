@@ -188,7 +188,8 @@ def test_an_exactly_singular_jacobian_falls_back_to_differences(solver, monkeypa
     q0 = ROBOT.q_home + 0.01
     runner._q, runner._qd = q0, np.full(ROBOT.n, 0.5)
     pose = kin.fk(q0 + 1e-4)
-    zero_jacobian = types.SimpleNamespace(ik=kin.ik, jacobian=lambda q: np.zeros((6, 6)))
+    zero_jacobian = types.SimpleNamespace(ik_jacobian=lambda pose, q: (kin.ik(pose, q), np.zeros((6, 6))),
+                                          jacobian=lambda q: np.zeros((6, 6)))
     runner._kin = zero_jacobian
     q, qd, qdd = runner._solve(pose, np.ones(6), [0.0] * 6)
     assert np.allclose(q, q0 + 1e-4, atol=1e-9)

@@ -254,3 +254,38 @@ def test_fk_jacobian_is_fk_and_jacobian(kin):
         pose, J = kin.fk_jacobian(q)
         assert np.array_equal(pose.p, kin.fk(q).p) and np.array_equal(pose.R, kin.fk(q).R)
         assert np.array_equal(J, kin.jacobian(q))
+
+
+def test_ik_jacobian_is_ik_and_the_jacobian_at_its_answer(kin, monkeypatch):
+    rng = np.random.default_rng(20)
+    cases = []
+    for i in range(200):
+        q = rng.uniform(ROBOT.q_min, ROBOT.q_max)
+        if i % 4 == 0:
+            q[4] = rng.normal(0.0, 1e-9)          # at the wrist singularity
+        cases.append((kin.fk(q), q + rng.normal(0.0, 0.01, ROBOT.n)))
+
+    def check_all():
+        solved = 0
+        for pose, seed in cases:
+            want = solve(kin, pose, seed, False)
+            try:
+                got, J = kin.ik_jacobian(pose, seed)
+            except robots.IKError as e:
+                assert want == f"IKError: {e}"
+                continue
+            solved += 1
+            assert np.array_equal(got, want)
+            assert np.array_equal(J, kin.jacobian(got))
+        assert solved > 150
+
+    check_all()
+    # the branch where the analytic answer needs the DLS polish: every residual check made to fail
+    polished = []
+
+    def never_ok(*args):
+        polished.append(1)
+        return False
+    monkeypatch.setattr(type(kin), "_placement_ok", staticmethod(never_ok))
+    check_all()
+    assert len(polished) > 300

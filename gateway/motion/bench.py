@@ -4,11 +4,12 @@
 
 Runs the program (default: the demo) offline at 1 ms for up to N cycles and prints the wall time per
 step (mean, median, 99th percentile) over the Cartesian and the joint cycles, and how much of a
-Cartesian cycle the robot's IK takes. The step times come from a run without the IK timer (it costs
-about a microsecond a call itself); the IK figures from a second run with it. --repeat K prints K
-rounds: the machine is shared, so compare medians over several. --correction MM feeds a seam-tracking
-correction every cycle with the arc on (a 0.5 Hz sine of MM millimetres, lateral and height, with its
-velocity), as a tracked weld does. A benchmark, not a test: figures depend on the machine.
+Cartesian cycle the robot's IK takes (the cycle's ik_jacobian: IK and the Jacobian at its answer). The
+step times come from a run without the IK timer (it costs about a microsecond a call itself); the IK
+figures from a second run with it. --repeat K prints K rounds: the machine is shared, so compare
+medians over several. --correction MM feeds a seam-tracking correction every cycle with the arc on (a
+0.5 Hz sine of MM millimetres, lateral and height, with its velocity), as a tracked weld does. A
+benchmark, not a test: figures depend on the machine.
 """
 from __future__ import annotations
 
@@ -28,20 +29,27 @@ CARTESIAN_SEGMENTS = ("line", "arc", "blend")
 
 
 class _TimedKinematics:
-    """Wraps a Kinematics to time its ik() calls; everything else passes through."""
+    """Wraps a Kinematics to time its ik() and ik_jacobian() calls (the cycle's IK, with the Jacobian at its
+    answer); everything else passes through."""
 
     def __init__(self, kin):
         self._kin = kin
         self.ik_time = 0.0
         self.ik_calls = 0
 
-    def ik(self, pose, q_near, *args, **kwargs):
+    def _timed(self, fn, *args, **kwargs):
         t0 = time.perf_counter()
         try:
-            return self._kin.ik(pose, q_near, *args, **kwargs)
+            return fn(*args, **kwargs)
         finally:
             self.ik_time += time.perf_counter() - t0
             self.ik_calls += 1
+
+    def ik(self, pose, q_near, *args, **kwargs):
+        return self._timed(self._kin.ik, pose, q_near, *args, **kwargs)
+
+    def ik_jacobian(self, pose, q_near):
+        return self._timed(self._kin.ik_jacobian, pose, q_near)
 
     def __getattr__(self, name):
         return getattr(self._kin, name)

@@ -706,13 +706,12 @@ class MotionRunner:
         returns (q, qd, qdd) or the reason (str) they fail."""
         kin = self._kin
         try:
-            q = kin.ik(pose, self._q)
+            q, J = kin.ik_jacobian(pose, self._q)
         except robots.IKError as e:
             return f"IK fails: {e}"
         bad = self._check_joints(q)
         if bad:
             return bad
-        J = kin.jacobian(q)
         try:
             lu = _JacobianSolver(J)
             qd = lu.solve(twist)
