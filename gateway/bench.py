@@ -184,8 +184,9 @@ def bench_ik(rows, quick):
 # ---- stack ------------------------------------------------------------------------------------------------------
 def bench_stack(rows, quick, out_dir: Path):
     from gateway.rig import Rig, RunOptions
-    from gateway.motion import DEMO_PROGRAM
-    options = dict(program=DEMO_PROGRAM, extra_cycles=50)
+    from gateway.motion import RUN_PROGRAM
+    from gateway.tracking import DEFAULT_RECORDING
+    options = dict(program=RUN_PROGRAM, bag=DEFAULT_RECORDING, extra_cycles=50)
     runs = {}
     for label, out in (("with recording", out_dir / "bench-run"), ("without recording", None)):
         rig = Rig(RunOptions(out=out, **options))
@@ -194,7 +195,8 @@ def bench_stack(rows, quick, out_dir: Path):
             raise RuntimeError(f"bench stack run stopped: {result.stop_reason}")
         runs[label] = result
     rec, bare = runs["with recording"], runs["without recording"]
-    _row(rows, "stack", "demo weld, 6 axes at 1 ms lockstep: real-time factor with plant+master+motion+recording",
+    _row(rows, "stack", "`hil run` default (2 tracked seams), 6 axes at 1 ms lockstep: real-time factor with "
+                        "plant + master + motion + seam sensor + tracking + recording",
          rec.realtime_factor, "×", bare.realtime_factor, "the same run without recording")
     _row(rows, "stack", "wall time per cycle", rec.wall_time / rec.cycles * 1e6, "µs",
          bare.wall_time / bare.cycles * 1e6, "without recording")

@@ -66,8 +66,8 @@ def bus_spec(text: str) -> str:
 # ---- commands -----------------------------------------------------------------------------------------------
 def cmd_run(args) -> int:
     from gateway.rig import Rig, RunOptions
-    from gateway.motion import DEMO_PROGRAM
-    program = Path(args.program) if args.program else DEMO_PROGRAM
+    from gateway.motion import RUN_PROGRAM
+    program = Path(args.program) if args.program else RUN_PROGRAM
     out = Path(args.out) if args.out else Path("runs") / f"{program.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     bag = None if args.no_bag else (Path(args.bag) if args.bag else default_bag())
     options = RunOptions(program=program, robot=args.robot, bag=bag, bus=args.bus, cycle=args.cycle,
@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a weld program against the drives and write a run folder (the main job)",
                        description="Run a weld program on a robot with a seam recording, the drives on a bus, "
                                    "lockstep by default; write report.json, report.md with plots, can.log, run.mcap.")
-    r.add_argument("program", nargs="?", help="weld program (YAML; default: the shipped weld_demo.yaml)")
+    r.add_argument("program", nargs="?", help="weld program (YAML; default: the shipped weld_fillets.yaml)")
     r.add_argument("--robot", help="robot description (default: the program's robot)")
     r.add_argument("--bag", help="seam recording (default: the shipped one)")
     r.add_argument("--no-bag", action="store_true", help="no seam sensor on the bus, no tracking")
@@ -230,11 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from gateway import sdo_command
     sdo_command.add_parser(sub).set_defaults(fn=sdo_command.run)
-    try:
-        from gateway import commission
-        commission.add_parser(sub).set_defaults(fn=commission.run)
-    except ImportError:
-        pass
+    from gateway import commission
+    commission.add_parser(sub).set_defaults(fn=commission.run)
 
     rp = sub.add_parser("replay", help="play a CAN log onto a bus (original timing, scaled, or as fast as possible)",
                         description="Play any log python-can reads (candump .log, ASC, BLF, TRC, ...) onto a bus.")
@@ -259,11 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     bi = bsub.add_parser("info", help="topics, types, rates, duration, gaps of a ROS 1/2 bag or MCAP")
     bi.add_argument("path")
     bi.set_defaults(fn=cmd_bag_info)
-    try:
-        from gateway.tracking import make_command
-        make_command.add_parser(bsub)
-    except ImportError:
-        pass
+    from gateway.tracking import make_command
+    make_command.add_parser(bsub)
 
     lg = sub.add_parser("log", help="convert CAN logs, repair a run record")
     lsub = lg.add_subparsers(dest="log_command", metavar="ACTION", required=True)
@@ -290,11 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--heartbeat", type=duration, default=0.1, help="heartbeat period per node (default 100ms)")
     bl.set_defaults(fn=cmd_busload)
 
-    try:
-        from gateway import bench
-        bench.add_parser(sub)
-    except ImportError:
-        pass
+    from gateway import bench
+    bench.add_parser(sub)
     return p
 
 
@@ -327,11 +318,12 @@ def _known_errors() -> tuple[type, ...]:
         errors.append(RecordError)
     except ImportError:
         pass
-    try:
-        from gateway.recordings import RecordingError, SeamDescriptionError
-        errors += [RecordingError, SeamDescriptionError]
-    except ImportError:
-        pass
+    from gateway.recordings import RecordingError, SeamDescriptionError, SensorPathError
+    from gateway.tracking import NominalPathError, SeamFrameError, TrackerError, WorldSeamSourceError
+    from drives.sensors import SensorDescriptionError
+    from drives.seam_sensor import SeamSensorError
+    errors += [RecordingError, SeamDescriptionError, SensorPathError, NominalPathError, SeamFrameError,
+               TrackerError, WorldSeamSourceError, SensorDescriptionError, SeamSensorError]
     return tuple(errors)
 
 

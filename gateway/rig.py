@@ -24,7 +24,7 @@ from gateway.faults import Collide, Collisions, Drop, FaultyBus
 from gateway.faults import parse as parse_fault
 from gateway.feedforward import FeedForward
 from gateway.master import Master, MasterConfig, MasterError
-from gateway.motion import DEMO_PROGRAM, load_program
+from gateway.motion import RUN_PROGRAM, load_program
 from gateway.protocol.cia402 import Mode
 
 
@@ -34,7 +34,7 @@ class RigError(RuntimeError):
 
 @dataclass(frozen=True)
 class RunOptions:
-    program: Path = DEMO_PROGRAM
+    program: Path = RUN_PROGRAM
     robot: str | None = None            # None: the program's robot
     bag: Path | None = None             # seam recording; None: no sensor on the bus
     bus: str = "virtual:rig0"
@@ -89,6 +89,7 @@ class Rig:
         self.recorder = None
         self.tracker = None
         self.sensor = None
+        self.seam = None              # gateway.tracking.SeamSetup of the recording, when there is one
         self.log = options.log or (lambda text: None)
         self.events: list[tuple[float, str]] = []
 
@@ -114,6 +115,7 @@ class Rig:
             if collisions:
                 self.plant.peripherals.append(Collisions(collisions))
             self.plant.start()
+            self._attach_sensor()
         elif faults:
             raise RigError("fault injection needs the plant in this process (a virtual bus)")
         elif mode == "process":
@@ -127,6 +129,26 @@ class Rig:
                 raise RigError(f"the plant process ended at once: {err[-1] if err else 'no message'}")
         elif mode != "none":
             raise RigError(f"plant {opt.plant!r}: expected auto, inprocess, process or none")
+
+    def _prepare_tracking(self) -> None:
+        """Read the recording and place it in the world along the program (before anything starts: a bad
+        recording is refused before the robot moves)."""
+        opt = self.options
+        if opt.bag is None:
+            return
+        from gateway.tracking import SeamSetup
+        from drives.sensors import DEFAULT_SENSOR
+        self.seam = SeamSetup.prepare(self.program, self.robot, Path(opt.bag), opt.sensor or DEFAULT_SENSOR,
+                                      q_start=self.robot.q_home)
+        for note in self.seam.notes:
+            self.log(f"seam recording: {note}")
+
+    def _attach_sensor(self) -> None:
+        if self.seam is None:
+            return
+        from drives.seam_sensor import SeamSensor
+        self.sensor = SeamSensor(self.seam.sensor, self.seam.world, self.robot,
+                                 tool=self.seam.nominal.tool).attach(self.plant)
 
     def _stop_plant(self) -> None:
         if self.plant is not None:
@@ -159,19 +181,34 @@ class Rig:
         stop_reason = "aborted before the run started"
         try:
             self.runner = MotionRunner(self.robot, self.program, opt.cycle, RunnerOptions(sync=opt.sync))
+            self._prepare_tracking()
             self._open_recorder()
             self._start_plant()
+            if self.seam is not None and self.sensor is None:
+                self._event("no seam sensor: the plant is not in this process (tracking needs the recording "
+                            "where the drives are); running without tracking")
+                self.seam = None
+            peripherals = (self.seam.sensor.node_id,) if self.seam is not None else ()
             cfg = MasterConfig(nodes=tuple(opt.nodes), cycle=opt.cycle, realtime=opt.realtime,
-                               mode=Mode.CYCLIC_SYNC_POSITION,
+                               mode=Mode.CYCLIC_SYNC_POSITION, peripherals=peripherals,
                                bitrate=self.spec.bitrate or 1_000_000)
             pump = self.plant.pump if self.plant is not None and not self.plant.threaded else None
             tap = self.recorder.can_frame if self.recorder is not None else None
             self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
             master = self.master
+            decoder = None
+            if self.seam is not None:
+                from gateway.tracking import SeamFrameDecoder
+                decoder = SeamFrameDecoder(self.seam.sensor.node_id).listen(master)
             master.boot()
             if self.recorder is not None:
                 self.recorder.boot_done()
             master.start()
+            if self.seam is not None:
+                from gateway.tracking import TrackerConfig, sync_sensor_clock
+                sync_sensor_clock(master, self.seam.sensor.node_id)
+                self.tracker = self.seam.tracker(TrackerConfig(mode=opt.tracking), cycle=opt.cycle)
+            self.decoder = decoder
             # the drives take the arm over from the brakes holding its weight (gravity as torque offset)
             hold = self.robot.dynamics().gravity(master.feedback_positions) if opt.feedforward else None
             master.enable(hold_torque=hold)
@@ -204,23 +241,41 @@ class Rig:
         master, runner = self.master, self.runner
         ff = FeedForward(self.robot, torque=opt.feedforward, deflection=opt.feedforward)
         kin = self.robot.kinematics()
+        tracker, decoder = self.tracker, self.decoder
+        if tracker is not None:
+            from gateway.tracking import tcp_from_encoders
+            tool_kin = self.robot.with_tool(self.seam.nominal.tool).kinematics()
+            stiffness = ff.model.stiffness
         q_enc = master.feedback_positions
         # the arm hangs in its gears: start from where the links are, not where the motors are
         tau = ff.dyn.gravity(q_enc)
         q0 = ff.link_estimate(q_enc, tau)
         if self.plant is not None:
             q0 = self.plant.q
-        runner.start(q0)
-        progress = _Progress(opt.progress)
         rec = self.recorder
+        runner.start(q0)
+        if rec is not None and self.seam is not None and self.seam.track.truth is not None:
+            rec.seam_truth(self.seam.track.truth.world)
+        progress = _Progress(opt.progress)
         tail = 0
         moves_seen = 0
         due = None            # the command the drives are to have reached at this cycle's SYNC (sent last cycle)
         while True:
-            correction = self.tracker.correction() if self.tracker is not None else None
+            correction = tracker.correction() if tracker is not None else None
             cmd = runner.step(correction)
             target, tau_ff = ff.compute(cmd.q, cmd.qd, cmd.qdd)
             fb = master.cycle(target, tau_ff)
+            if tracker is not None:
+                # the sensor is on the real arm: its pose from the encoders less the model's gear wind-up
+                tracker.observe(fb.t, tcp_from_encoders(tool_kin, fb.position, ff.tau, stiffness), cmd)
+                frames = decoder.take()
+                tracker.add_frames(frames)
+                if rec is not None:
+                    for frame in frames:
+                        rec.seam_frame(fb.t, frame)
+                if tracker.stop_reason and not cmd.stopping and not cmd.done:
+                    self._event(f"stop: {tracker.stop_reason}")
+                    runner.stop(tracker.stop_reason)
             if master.stopping:
                 runner.stop(master.stop_reason)
                 master.finish_stop()

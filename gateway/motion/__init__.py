@@ -17,7 +17,8 @@ from .program import (
 from .program_yaml import load_program, parse_program
 
 PROGRAMS = Path(__file__).resolve().parent / "programs"
-DEMO_PROGRAM = PROGRAMS / "weld_demo.yaml"
+DEMO_PROGRAM = PROGRAMS / "weld_demo.yaml"        # every instruction kind, blends and an arc: the motion showcase
+RUN_PROGRAM = PROGRAMS / "weld_fillets.yaml"      # two tracked fillet seams: the default of `hil run`
 
 
 def __getattr__(name):
@@ -35,5 +36,5 @@ __all__ = [
     "load_program", "parse_program", "Program", "ProgramError", "MovJ", "MovL", "MovC", "ArcOn", "ArcOff",
     "Dwell", "ToolChange", "SpeedOverride", "Limits", "CartesianLimits", "Defaults", "Pose", "Tool",
     "WeldSchedule", "MotionRunner", "RunnerOptions", "CycleCommand", "MotionEvent", "MoveRecord",
-    "compare_sync_modes", "PROGRAMS", "DEMO_PROGRAM",
+    "compare_sync_modes", "PROGRAMS", "DEMO_PROGRAM", "RUN_PROGRAM",
 ]

@@ -11,6 +11,8 @@ Per cycle: ``tracker.correction()`` before ``runner.step``, ``tracker.observe(fb
 Figures: ``TrueSeam.from_track(track).errors(t, tcp_actual, mask=arc_on).to_dict()``.
 TRACKING.md beside this file explains the filter, the step limit and the figures.
 """
+from pathlib import Path
+
 from .frames import SeamFrameDecoder, SeamFrameError, SensorFrame, sync_sensor_clock
 from .metrics import ErrorFigures, MetricsError, SeamErrors, TrueSeam
 from .nominal import ArcInterval, NominalPath, NominalPathError
@@ -20,7 +22,11 @@ from .setup import SeamSetup
 from .tracker import MODES, SeamTracker, TraceRow, TrackerConfig, TrackerError, TrackerStats
 from .world_seam import WorldSeamSourceError, nominal_capture_poses, world_seam_from_track
 
+DATA = Path(__file__).resolve().parent / "data"
+DEFAULT_RECORDING = DATA / "weld_fillets_seam.mcap"       # made from weld_fillets_seam.yaml by `hil bag make`
+
 __all__ = [
+    "DATA", "DEFAULT_RECORDING",
     "ArcInterval", "ErrorFigures", "Estimate", "MODES", "MetricsError", "NominalPath", "NominalPathError",
     "PoseHistory", "QueueOptions", "SeamErrors", "SeamFrameDecoder", "SeamFrameError", "SeamQueue",
     "SeamSetup", "SeamTracker", "SensorFrame", "TraceRow", "TrackerConfig", "TrackerError", "TrackerStats", "TrueSeam",
