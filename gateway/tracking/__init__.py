@@ -23,7 +23,7 @@ from .tracker import MODES, SeamTracker, TraceRow, TrackerConfig, TrackerError, 
 from .world_seam import WorldSeamSourceError, nominal_capture_poses, world_seam_from_track
 
 DATA = Path(__file__).resolve().parent / "data"
-DEFAULT_RECORDING = DATA / "weld_fillets_seam.mcap"       # made from weld_fillets_seam.yaml by `hil bag make`
+DEFAULT_RECORDING = DATA / "weld_fillets_seam"     # a rosbag2 folder, made from weld_fillets_seam.yaml by `hil bag make`
 
 __all__ = [
     "DATA", "DEFAULT_RECORDING",

@@ -1,5 +1,5 @@
 # Two fillet seams with seam tracking: the default program of `hil run` (with the shipped seam recording
-# gateway/tracking/data/weld_fillets_seam.mcap). Each seam has a run-in along it, so the torch's laser sensor
+# gateway/tracking/data/weld_fillets_seam, a rosbag2 folder). Each seam has a run-in along it, so the torch's laser sensor
 # (40 mm ahead of the wire) has seen the seam's start when the arc goes on, and the torch is turned with the
 # travel direction between the seams: a sensor bolted to the torch looks along one direction of the tool.
 # Shop units: mm, deg, mm/s (see PROGRAM.md).

@@ -1,7 +1,7 @@
 # The seam of the default run (`hil run`): how the real joint deviates from the programmed path along the
 # weld, and what the sensor adds. Made into weld_fillets_seam.mcap by:
 #   hil bag make gateway/motion/programs/weld_fillets.yaml gateway/tracking/data/weld_fillets_seam.yaml \
-#       --out gateway/tracking/data/weld_fillets_seam.mcap
+#       --out gateway/tracking/data/weld_fillets_seam
 # s is the path position along the welds (m); seam 2 continues s after seam 1 (see `hil bag make --help`).
 # Units: SI (m).
 seed: 7

@@ -18,12 +18,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 37165000000
     message_count: 27888
-    path: weld_fillets_seam.mcap.mcap
+    path: weld_fillets_seam.mcap
     starting_time:
       nanoseconds_since_epoch: 1440000000
   message_count: 27888
   relative_file_paths:
-  - weld_fillets_seam.mcap.mcap
+  - weld_fillets_seam.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1440000000
