@@ -1,5 +1,5 @@
 # The seam of the default run (`hil run`): how the real joint deviates from the programmed path along the
-# weld, and what the sensor adds. Made into weld_fillets_seam.mcap by:
+# weld, and what the sensor adds. Made into the rosbag2 folder weld_fillets_seam/ beside this file by:
 #   hil bag make gateway/motion/programs/weld_fillets.yaml gateway/tracking/data/weld_fillets_seam.yaml \
 #       --out gateway/tracking/data/weld_fillets_seam
 # s is the path position along the welds (m); seam 2 continues s after seam 1 (see `hil bag make --help`).
