@@ -70,7 +70,9 @@ def cmd_run(args) -> int:
     program = Path(args.program) if args.program else RUN_PROGRAM
     out = Path(args.out) if args.out else Path("runs") / f"{program.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     bag = None if args.no_bag else (Path(args.bag) if args.bag else default_bag())
-    options = RunOptions(program=program, robot=args.robot, bag=bag, bus=args.bus, cycle=args.cycle,
+    options = RunOptions(program=program, robot=args.robot, bag=bag, bag_topic=args.bag_topic, bus=args.bus,
+                         cycle=args.cycle, faults=tuple(args.fault or ()),
+                         sensor=Path(args.sensor) if args.sensor else None,
                          realtime=args.realtime, out=out, plant="none" if args.no_plant else "auto",
                          tracking=args.tracking, sync=args.sync, feedforward=not args.no_feedforward,
                          progress=not args.quiet, nodes=args.nodes,
@@ -200,7 +202,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("program", nargs="?", help="weld program (YAML; default: the shipped weld_fillets.yaml)")
     r.add_argument("--robot", help="robot description (default: the program's robot)")
     r.add_argument("--bag", help="seam recording (default: the shipped one)")
+    r.add_argument("--bag-topic", help="the recording's seam-frame or laser-profile topic, where it has several")
     r.add_argument("--no-bag", action="store_true", help="no seam sensor on the bus, no tracking")
+    r.add_argument("--sensor", help="seam sensor description (YAML; default: drives/sensors/laser_seam.yaml)")
+    r.add_argument("--fault", action="append", metavar="SPEC",
+                   help="inject a fault (repeatable): drop:COBID@T, silence:NODE@T, collide:NODE:NM@T[+DURATION]; "
+                        "times in s of the run, the plant in this process")
     r.add_argument("--bus", type=bus_spec, default="virtual:rig0", help="bus spec (default virtual:rig0)")
     r.add_argument("--cycle", type=duration, default=1e-3, help="communication cycle (default 1ms)")
     r.add_argument("--realtime", action="store_true", help="pace SYNC by the wall clock (default lockstep)")

@@ -37,6 +37,7 @@ class RunOptions:
     program: Path = RUN_PROGRAM
     robot: str | None = None            # None: the program's robot
     bag: Path | None = None             # seam recording; None: no sensor on the bus
+    bag_topic: str | None = None        # the recording's seam or laser-profile topic, where it has several
     bus: str = "virtual:rig0"
     cycle: float = 1e-3
     realtime: bool = False
@@ -139,7 +140,7 @@ class Rig:
         from gateway.tracking import SeamSetup
         from drives.sensors import DEFAULT_SENSOR
         self.seam = SeamSetup.prepare(self.program, self.robot, Path(opt.bag), opt.sensor or DEFAULT_SENSOR,
-                                      q_start=self.robot.q_home)
+                                      q_start=self.robot.q_home, topic=opt.bag_topic)
         for note in self.seam.notes:
             self.log(f"seam recording: {note}")
 
