@@ -55,6 +55,14 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 
+def _vec3(x) -> list[float]:
+    """Three floats from a 3-vector (array or sequence; (1, 3) and (3, 1) shapes too); ValueError or TypeError
+    for anything else. A float64 array of shape (3,) is read directly, the common case each cycle."""
+    if type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64:
+        return x.tolist()
+    return np.array(x, dtype=float).reshape(3).tolist()
+
+
 class _InverseSolver:
     """J⁻¹ once, then products: the stand-in for eigenpy's LU where eigenpy is missing (np.linalg.inv raises
     LinAlgError on an exactly singular J)."""
@@ -312,8 +320,8 @@ class MotionRunner:
         self._set_pose(self._kin.fk(q))
         self._twist = np.zeros(6)
         self._nominal = (self._p.copy(), self._R.copy())
-        self._c = np.zeros(3)
-        self._cd = np.zeros(3)
+        self._c = [0.0] * 3          # the correction (m) and its velocity (m/s) in the last command, as floats
+        self._cd = [0.0] * 3
         self._pc = 0
         self._speed = 1.0
         self._override = 1.0
@@ -634,8 +642,8 @@ class MotionRunner:
         self._exec = None
 
     def _fold_correction(self):
-        self._c = np.zeros(3)
-        self._cd = np.zeros(3)
+        self._c = [0.0] * 3
+        self._cd = [0.0] * 3
 
     # --- Cartesian cycle --------------------------------------------------------------------------------
     def _what(self) -> str:
@@ -656,22 +664,20 @@ class MotionRunner:
             c, cd = self._corr_brake_at(t)
         elif tracked and correction is not None and not self._stopping:
             try:
-                c = np.array(correction[0], dtype=float).reshape(3)     # copies: the caller may reuse its arrays
-                cd = np.array(correction[1], dtype=float).reshape(3)
+                c, cd = _vec3(correction[0]), _vec3(correction[1])
                 applied = True
             except (TypeError, ValueError, IndexError):
                 return self._begin_failure(t_prev, t, f"{self._what()}: malformed correction {correction!r}")
-        cl, cdl = c.tolist(), cd.tolist()
-        if applied and not all(map(math.isfinite, cl + cdl)):
-            return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
-        if any(cl) or any(cdl):
-            p = [x + y for x, y in zip(sm.p, cl)]
-            v = [x + y for x, y in zip(sm.v, cdl)]
+            if not all(map(math.isfinite, c + cd)):
+                return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
+        if any(c) or any(cd):
+            p = [x + y for x, y in zip(sm.p, c)]
+            v = [x + y for x, y in zip(sm.v, cd)]
         else:           # no correction: adding zeros would change nothing
             p, v = sm.p, sm.v
         if applied:
             dt = self.cycle
-            a = [x + (y - z) / dt for x, y, z in zip(sm.a, cdl, self._cd.tolist())]
+            a = [x + (y - z) / dt for x, y, z in zip(sm.a, cd, self._cd)]
         else:
             a = sm.a
         pose = robots.Pose.trusted(np.array(p), sm.R)
@@ -848,7 +854,7 @@ class MotionRunner:
         return self._command(t, "joint", math.nan, _ZERO3)
 
     def _start_correction_brake(self, t0):
-        if not np.any(self._cd):
+        if not any(self._cd):
             self._corr_brake = None
             return
         share = self.options.correction_share
@@ -871,7 +877,7 @@ class MotionRunner:
         t0, traj = self._corr_brake
         tau = min(max(t - t0, 0.0), traj.duration)
         p, v, _ = traj.at_time(tau)
-        return np.array(p), np.array(v)
+        return [float(x) for x in p], [float(x) for x in v]
 
     def _emergency(self, t, reason):
         """Last resort when even the brake cannot be commanded: hold the last command and end."""
