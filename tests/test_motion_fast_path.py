@@ -194,3 +194,71 @@ def test_an_exactly_singular_jacobian_falls_back_to_differences(solver, monkeypa
     q, qd, qdd = runner._solve(pose, np.ones(6), [0.0] * 6)
     assert np.allclose(q, q0 + 1e-4, atol=1e-9)
     assert np.allclose(qd, (q - q0) / 1e-3) and np.allclose(qdd, (qd - 0.5) / 1e-3)
+
+
+WELD = PROGRAM + """\
+  - ARC_ON: {current: 180, voltage: 22.5, wire_feed: 8.0}
+  - MOVL: {pose: {xyz: [1100, -120, 500], rpy: [180, -25, 180]}, speed: 15}
+  - ARC_OFF
+"""
+
+
+def run_tracked(make_correction):
+    """Run WELD feeding make_correction(k) -> correction on every cycle after one with the arc on."""
+    runner = MotionRunner(ROBOT, parse_program(WELD, "t.yaml"), 1e-3)
+    runner.start(ROBOT.q_home)
+    cmds, prev = [], None
+    for k in range(20000):
+        prev = runner.step(make_correction(k) if prev is not None and prev.arc_on else None)
+        cmds.append(prev)
+        if prev.done:
+            return runner, cmds
+    raise AssertionError("the program did not finish")
+
+
+def sine(k):
+    t = k * 1e-3
+    return [0.0, 1e-3 * math.sin(math.pi * t), 0.0], [0.0, 1e-3 * math.pi * math.cos(math.pi * t), 0.0]
+
+
+def test_corrections_in_any_3_vector_form_give_the_same_commands():
+    _, ref = run_tracked(lambda k: tuple(np.array(x) for x in sine(k)))
+    assert sum(np.any(c.correction != 0.0) for c in ref) > 1000 and ref[-1].stop_reason is None
+    forms = {
+        "lists": sine,
+        "tuples": lambda k: tuple(tuple(x) for x in sine(k)),
+        "row vectors": lambda k: tuple(np.array([x]) for x in sine(k)),
+        "column vectors": lambda k: tuple(np.array(x).reshape(3, 1) for x in sine(k)),
+        "strided views": lambda k: tuple(np.array([x, x]).T[:, 0] for x in sine(k)),
+    }
+    for name, form in forms.items():
+        _, got = run_tracked(form)
+        assert len(got) == len(ref), name
+        for a, b in zip(got, ref):
+            assert np.array_equal(a.q, b.q) and np.array_equal(a.qdd, b.qdd)
+            assert np.array_equal(a.correction, b.correction)
+
+
+def test_a_correction_array_reused_by_the_caller_is_not_aliased():
+    # the caller fills the same two arrays every cycle: the runner must have copied last cycle's values
+    # (its acceleration feed-forward differentiates the correction velocity)
+    offset, velocity = np.zeros(3), np.zeros(3)
+
+    def reused(k):
+        o, v = sine(k)
+        offset[:], velocity[:] = o, v
+        return offset, velocity
+    _, got = run_tracked(reused)
+    _, ref = run_tracked(lambda k: tuple(np.array(x) for x in sine(k)))
+    assert len(got) == len(ref)
+    assert all(np.array_equal(a.qdd, b.qdd) and np.array_equal(a.correction, b.correction) for a, b in zip(got, ref))
+
+
+@pytest.mark.parametrize("bad, reason", [(([0.0, 0.001], [0.0, 0.0, 0.0]), "malformed correction"),
+                                         (("abc", [0.0, 0.0, 0.0]), "malformed correction"),
+                                         (([0.0, math.nan, 0.0], [0.0, 0.0, 0.0]), "non-finite correction"),
+                                         (([0.0, 0.0, 0.0], [math.inf, 0.0, 0.0]), "non-finite correction")])
+def test_a_bad_correction_is_a_controlled_stop(bad, reason):
+    runner, cmds = run_tracked(lambda k: bad if k > 1500 else sine(k))
+    assert cmds[-1].stop_reason is not None and reason in cmds[-1].stop_reason
+    assert any("controlled stop" in e.text and reason in e.text for e in runner.events)
