@@ -4,7 +4,9 @@ Brandstötter, Angerer, Hofbaur 2014, "An analytical solution of the inverse kin
 serial manipulators with an ortho-parallel basis and a spherical wrist". OPW angles θ relate to the robot's
 joint angles q by θ = sign·q + offset. In OPW's zero posture the arm points straight up; J1 turns about z, J2 and
 J3 about y, J4 about the forearm, J5 about the wrist's y, J6 about the flange z.
-The inverse returns all eight branches: shoulder front/back × elbow up/down × wrist flip.
+The inverse returns all eight branches: shoulder front/back × elbow up/down × wrist flip; inverse_branch
+computes one of them, and branch_of names the branch a posture lies on with a distance no other branch's
+solution can come within (what lets a seeded IK solve one branch instead of eight).
 """
 from __future__ import annotations
 
