@@ -44,12 +44,36 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = BINS):
     return out
 
 
-def _band(ax, x, y, label, color=None, scale=1.0):
-    xe, lo, hi, mean = envelope(x, y)
-    line, = ax.plot(xe, mean * scale, lw=0.9, label=label, color=color)
-    if len(xe) < len(x):
-        ax.fill_between(xe, lo * scale, hi * scale, color=line.get_color(), alpha=0.25, lw=0)
+def _band(ax, x, y, label, color=None, scale=1.0, gap=None):
+    """y over x as a line (with its min/max envelope where decimated); ``gap``: a jump in x larger than this
+    separates stretches (two seams), which are drawn apart, not joined by a line."""
+    x, y = np.asarray(x), np.asarray(y)
+    pieces = [(x, y)]
+    if gap is not None and len(x) > 1:
+        cuts = np.flatnonzero(np.diff(x) > gap) + 1
+        pieces = list(zip(np.split(x, cuts), np.split(y, cuts)))
+    line = None
+    for xs, ys in pieces:
+        if not len(xs):
+            continue
+        xe, lo, hi, mean = envelope(xs, ys)
+        kw = {"color": line.get_color()} if line is not None else {"color": color}
+        line_k, = ax.plot(xe, mean * scale, lw=0.9, label=label if line is None else None, **kw)
+        line = line or line_k
+        if len(xe) < len(xs):
+            ax.fill_between(xe, lo * scale, hi * scale, color=line.get_color(), alpha=0.25, lw=0)
     return line
+
+
+def _broken(points: np.ndarray, gap: float) -> np.ndarray:
+    """A polyline with NaN rows where consecutive points are further apart than ``gap`` (separate seams)."""
+    if len(points) < 2:
+        return points
+    cuts = np.flatnonzero(np.linalg.norm(np.diff(points, axis=0), axis=1) > gap) + 1
+    return np.insert(points.astype(float), cuts, np.nan, axis=0)
+
+
+SEAM_GAP = 0.005     # m: seam points (or weld samples) further apart than this belong to different seams
 
 
 def _thin(a: np.ndarray, n: int = 4000) -> np.ndarray:
@@ -73,6 +97,8 @@ def plot_path(data: RunData, path: Path) -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(10, 8))
     arc = c["arc_on"].astype(bool)
     truth = data.truth["world"] if data.truth and data.truth.get("world") is not None else None
+    if truth is not None:
+        truth = _broken(truth, SEAM_GAP)
     for ax, (i, j, title) in zip(axes, ((0, 1, "top view (x–y)"), (0, 2, "side view (x–z)"))):
         if truth is not None:
             ax.plot(truth[:, i] * 1e3, truth[:, j] * 1e3, color="0.6", lw=5, alpha=0.5, label="seam (truth)")
@@ -111,7 +137,7 @@ def plot_tracking(data: RunData, path: Path) -> Path:
         s = e["s"] * 1e3 if np.isfinite(e["s"]).any() else data.cycles["t"][e["rows"]]
         xlabel = "path distance (mm)" if np.isfinite(e["s"]).any() else "time (s)"
         for ax, key in zip(axes, ("lateral", "height")):
-            _band(ax, s, e[key], key, scale=1e3)
+            _band(ax, s, e[key], key, scale=1e3, gap=SEAM_GAP * 1e3 if np.isfinite(e["s"]).any() else None)
             ax.set_ylabel(f"{key} (mm)")
             ax.axhline(0.0, color="0.5", lw=0.5)
             ax.grid(True, lw=0.3)

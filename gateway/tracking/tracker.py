@@ -118,12 +118,23 @@ class SeamTracker:
         self._tracked = False
         self._arc = False
         self._naive = None
+        self._d_shift = 0.0        # nominal path distance − the runner's path distance (see observe)
+        self._move = None
 
     # ---- inputs -------------------------------------------------------------------------------------------
     def observe(self, t: float, pose: robots.Pose, cmd) -> None:
         """After a cycle: the controller's estimate of the TCP pose at time t (master clock), and the
         command that cycle carried (its path distance and the correction the runner applied)."""
-        d = float(cmd.path_distance)
+        # The runner counts path distance along what it commands: a correction carried into the moves after a
+        # seam (the retract starts from the corrected pose) makes its count differ from the nominal path's.
+        # Each Cartesian move re-anchors the count on the nominal path once, where it starts.
+        if cmd.move != self._move:
+            self._move = cmd.move
+            if cmd.kind in ("MOVL", "MOVC"):
+                nominal_p = np.asarray(cmd.pose.p) - np.asarray(cmd.correction)
+                d_raw = float(cmd.path_distance)
+                self._d_shift = self.nominal.project(nominal_p, near=d_raw + self._d_shift) - d_raw
+        d = float(cmd.path_distance) + self._d_shift
         self._d_prev, self._d_last, self._t_last = self._d_last, d, t
         self._c = np.array(cmd.correction, dtype=float)
         self._tracked = bool(cmd.arc_on) and cmd.kind in ("MOVL", "MOVC") and not cmd.done
