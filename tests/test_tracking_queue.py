@@ -138,8 +138,10 @@ class Feed:
             self.c = out[0]
         self.t += self.cycle
         self.d += self.speed * self.cycle
-        cmd = SimpleNamespace(path_distance=self.d, correction=self.c, arc_on=arc, kind="MOVL", done=False)
-        self.tr.observe(self.t, self.tcp(self.d, self.c), cmd)
+        pose = self.tcp(self.d, self.c)
+        cmd = SimpleNamespace(path_distance=self.d, correction=self.c, arc_on=arc, kind="MOVL", done=False, move=1,
+                              pose=pose)
+        self.tr.observe(self.t, pose, cmd)
         self.c_hist.append((self.t, self.c.copy()))
         lat = self.tr.sensor.latency
         while self.next_capture <= self.t:
