@@ -31,6 +31,7 @@ from gateway.protocol.abort import SdoAbort
 
 DEFAULT_CYCLE_US = 1000
 INERTIA_REFRESH = 4          # cycles between updates of M(q)⁻¹ for the coupling (posture changes slowly)
+REST_SPEED = 1e-9            # rad/s: a braked link slower than this is at rest (free-running ticks skip it)
 
 
 class PlantError(ValueError):
@@ -77,6 +78,7 @@ class Plant:
         self._cycle_us = 0               # 0x1006 in µs (0: the default period)
         self.time_us = 0
         self.cycles = 0
+        self.steps = 0                       # physics steps (cycles minus the free-running ticks at rest)
         self.synced = False
         self._stamp = time.time()
         self._next_tick = 0.0
@@ -185,30 +187,43 @@ class Plant:
             for drive in self._order:
                 drive.dev.tick(now)
 
-    def _advance(self) -> None:
-        """Physics over one cycle: the robot's loads into each FMU, step, then each drive's update."""
+    def _advance(self, physics: bool = True) -> None:
+        """One cycle: the robot's loads into each FMU, step, then each drive's update (``physics=False``:
+        the arm is at rest in its brakes, see _resting: only the drives' logic and the clock go on)."""
         us = int(round(self.cycle * 1e6))
         h = us * 1e-6
-        q, v = self._q, self._v
-        tau, m = self.dyn.coupled_loads(q, v, self._tau_shaft, refresh_inertia=self.cycles % INERTIA_REFRESH == 0,
-                                        free=self._held_free)
         order, joints = self._order, self._joint_of
-        tau, m = tau.tolist(), m.tolist()
-        for drive, j in zip(order, joints):
-            drive.set_load(tau[j], m[j])
-        for drive in order:
-            drive.step(h)
+        if physics:
+            q, v = self._q, self._v
+            tau, m = self.dyn.coupled_loads(q, v, self._tau_shaft,
+                                            refresh_inertia=self.steps % INERTIA_REFRESH == 0, free=self._held_free)
+            tau, m = tau.tolist(), m.tolist()
+            for drive, j in zip(order, joints):
+                drive.set_load(tau[j], m[j])
+            for drive in order:
+                drive.step(h)
+            self.steps += 1
+            shaft = self._tau_shaft
+            for drive, j in zip(order, joints):
+                v[j] = drive.link_velocity
+                q[j] = drive.link_position
+                shaft[j] = drive.shaft_torque
         self.time_us += us
         self.cycles += 1
         now = self.time
-        shaft = self._tau_shaft
-        for drive, j in zip(order, joints):
-            v[j] = drive.link_velocity
-            q[j] = drive.link_position
-            shaft[j] = drive.shaft_torque
+        for drive in order:
             drive.update(now)
         for p in self.peripherals:
             p.on_cycle(self)
+
+    def _resting(self) -> bool:
+        """Every axis braked (drive function off), nothing pushing, every link still: the arm hangs in its
+        brakes exactly as it is, so a free-running tick has nothing to integrate. Skipping those ticks keeps
+        a lockstep run independent of how long the plant waited (on the wall clock) for its first SYNC."""
+        for drive in self._order:
+            if drive.psm.drive_function_enabled or drive.external_torque:
+                return False
+        return max(abs(x) for x in self._v.tolist()) < REST_SPEED
 
     def _free_run(self) -> None:
         """Wall-clock ticks where no SYNC drives the plant."""
@@ -223,7 +238,7 @@ class Plant:
             self._next_tick = now
         with self._lock:
             while now >= self._next_tick:
-                self._advance()
+                self._advance(physics=not self._resting())
                 for drive in self._order:
                     drive.dev.tick(self.time)
                 self._next_tick += h
