@@ -202,8 +202,6 @@ class Rig:
                 from gateway.tracking import SeamFrameDecoder
                 decoder = SeamFrameDecoder(self.seam.sensor.node_id).listen(master)
             master.boot()
-            if self.recorder is not None:
-                self.recorder.boot_done()
             master.start()
             if self.seam is not None:
                 from gateway.tracking import TrackerConfig, sync_sensor_clock
@@ -213,6 +211,9 @@ class Rig:
             # the drives take the arm over from the brakes holding its weight (gravity as torque offset)
             hold = self.robot.dynamics().gravity(master.feedback_positions) if opt.feedforward else None
             master.enable(hold_torque=hold)
+            if self.recorder is not None:
+                # boot, configuration, start and enabling: counted apart from the cycles of the program
+                self.recorder.boot_done()
             stop_reason = self._loop()
         except MasterError as exc:
             stop_reason = str(exc)
@@ -287,8 +288,9 @@ class Rig:
             if rec is not None:
                 # CSP: a target sent before SYNC k is the drive's demand at SYNC k+1: record the command
                 # against the state it is due at, so following errors are the drives', not the cycle's delay
-                if due is not None:
-                    rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1]))
+                if due is None:          # the first cycle starts at rest where the command is
+                    due = (cmd, tau_ff)
+                rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1]))
                 due = (cmd, tau_ff)
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
                     rec.move(runner.moves[moves_seen])
