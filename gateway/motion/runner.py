@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import add
 from typing import Optional
 
 import numpy as np
@@ -53,12 +54,13 @@ SYNC_MODES = ("path", "phase")
 PHASE_LIMITS = ("box", "scaled")
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
+_F64 = np.dtype(np.float64)
 
 
 def _vec3(x) -> list[float]:
     """Three floats from a 3-vector (array or sequence; (1, 3) and (3, 1) shapes too); ValueError or TypeError
     for anything else. A float64 array of shape (3,) is read directly, the common case each cycle."""
-    if type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64:
+    if type(x) is np.ndarray and x.shape == (3,) and x.dtype is _F64:
         return x.tolist()
     return np.array(x, dtype=float).reshape(3).tolist()
 
@@ -671,8 +673,7 @@ class MotionRunner:
             if not all(map(math.isfinite, c + cd)):
                 return self._begin_failure(t_prev, t, f"{self._what()}: non-finite correction")
         if any(c) or any(cd):
-            p = [x + y for x, y in zip(sm.p, c)]
-            v = [x + y for x, y in zip(sm.v, cd)]
+            p, v = list(map(add, sm.p, c)), list(map(add, sm.v, cd))
         else:           # no correction: adding zeros would change nothing
             p, v = sm.p, sm.v
         if applied:
