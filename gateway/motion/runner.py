@@ -20,8 +20,10 @@ done within the cycle a move starts in, RunnerOptions(plan_steps_per_cycle=N) sp
 while the robot waits at rest (segment "planning") for a bounded step() in real time.
 
 correction (tracking): (offset (3,) m, velocity (3,) m/s) in the world, applied during MOVL/MOVC with
-the arc on and ignored otherwise; the velocity is fed forward. Tracking should bring its velocity to
-zero by the end of a seam: the offset is held across the following moves of the seam.
+the arc on, and during the run-in (the Cartesian move right before an ARC_ON: the torch aligns on the seam
+its sensor has already seen before the arc strikes); ignored otherwise (CycleCommand.tracked says which).
+The velocity is fed forward. Tracking should bring its velocity to zero by the end of a seam: the offset
+is held across the following moves of the seam.
 
 Phase mode (RunnerOptions(sync="phase")) applies to MOVL only; MOVC and blends stay on the path profile.
 """
@@ -121,6 +123,7 @@ class CycleCommand:
     arc_on: bool
     schedule: Optional[WeldSchedule]
     correction: np.ndarray      # (3,) m, the seam correction in this command (zero where none applies)
+    tracked: bool               # a correction applies in this cycle: an arc-on MOVL/MOVC, or the run-in to it
     stopping: bool              # a controlled stop is in progress
     done: bool
     stop_reason: Optional[str]  # why the program did not finish (None if it did, or is still running)
@@ -334,6 +337,7 @@ class MotionRunner:
         self._record: Optional[MoveRecord] = None
         self._stop_request: Optional[str] = None
         self._stopping = False
+        self._tracked = False
         self._joint_brake = None
         self._corr_brake = None
         self._pending_path_stop = False
@@ -387,6 +391,7 @@ class MotionRunner:
             return self._emergency(t, reason)
 
     def _cycle(self, t_prev, t, correction):
+        self._tracked = False               # set by a Cartesian cycle that applies a correction
         if self._planning is None and (self._exec is None or (not self._stopping and self._exec.finished(t_prev))):
             if self._exec is not None:
                 self._finish_exec(t_prev)
@@ -659,7 +664,8 @@ class MotionRunner:
         if slot_index != self._slot and not self._stopping:
             self._open_slot(sm.slot, t_prev)
         ins = self.program.instructions[self._slot]
-        tracked = self._arc is not None and isinstance(ins, CARTESIAN_MOVES)
+        tracked = isinstance(ins, CARTESIAN_MOVES) and (self._arc is not None or self._run_in(self._slot))
+        self._tracked = tracked
         c, cd = self._c, self._cd
         applied = False
         if self._corr_brake is not None:
@@ -897,6 +903,11 @@ class MotionRunner:
         self._pose = pose
         self._p, self._R = pose.p, pose.R      # read-only views; copy before changing
 
+    def _run_in(self, index) -> bool:
+        """The move at ``index`` leads straight into an ARC_ON: the seam ahead is already in the sensor's view."""
+        ins = self.program.instructions
+        return index is not None and index + 1 < len(ins) and isinstance(ins[index + 1], ArcOn)
+
     def _command(self, t, segment, s, correction) -> CycleCommand:
         if self._stopping and self._exec is not None and self._joint_brake is None:
             if self._pending_path_stop and self._exec.stop(t):
@@ -910,7 +921,7 @@ class MotionRunner:
             move=self._slot, kind=ins.kind if ins is not None else "", line=ins.line if ins is not None else None,
             segment=segment, s=s, path_distance=self._distance, arc_on=self._arc is not None,
             schedule=self._arc, correction=np.array(correction), stopping=self._stopping, done=False,
-            stop_reason=None)
+            stop_reason=None, tracked=self._tracked and not self._stopping)
 
     def _emit_hold(self, t, segment: str):
         self._qd = np.zeros(self.robot.n)
@@ -937,7 +948,7 @@ class MotionRunner:
             t=t, q=self._q, qd=self._qd, qdd=self._qdd, pose=self._pose, twist=self._twist,
             move=None, kind="", line=None, segment="", s=math.nan, path_distance=self._distance,
             arc_on=self._arc is not None, schedule=self._arc, correction=np.array(self._c), stopping=False,
-            done=True, stop_reason=self._reason)
+            done=True, stop_reason=self._reason, tracked=False)
 
     def _event(self, t, text, line=None):
         if line is None and self._slot is not None and self._slot < len(self.program.instructions):

@@ -43,6 +43,8 @@ from .nominal import NominalPath
 from .pose_history import PoseHistory
 from .seam_queue import EXTRAPOLATE, FIT, LOST, QueueOptions, SeamQueue, TrackerError
 
+RUN_IN_REACH = 0.2      # m: a seam starting this far ahead of the torch is the run-in's target
+
 MODES = ("queue", "naive", "off")
 
 
@@ -138,7 +140,8 @@ class SeamTracker:
         self._d_prev, self._d_last, self._t_last = self._d_last, d, t
         self._c = np.array(cmd.correction, dtype=float)
         self._tracked = bool(cmd.arc_on) and cmd.kind in ("MOVL", "MOVC") and not cmd.done
-        self._arc = bool(cmd.arc_on) and not cmd.done
+        # corrections are computed where the runner applies them: arc-on moves and the run-in to them
+        self._arc = (bool(cmd.arc_on) or bool(getattr(cmd, "tracked", False))) and not cmd.done
         self.history.add(t, pose, d)
         self.queue.prune(d - (self.config.queue.window + self.config.queue.bridge + 0.01))
 
@@ -202,15 +205,20 @@ class SeamTracker:
             target = self._c if self._naive is None else self._naive
             ff = np.zeros(3)
         else:
-            est = self.queue.estimate(d_next)
+            run_in = not self._tracked and self._run_in_target(d_next)
+            est = self.queue.estimate(run_in if run_in else d_next)
             kind = est.kind
+            if run_in and kind != LOST:
+                # run-in to a seam: aim at the seam's start, where the arc will strike, not at the path
+                # under the torch (the plate before the seam): the torch arrives on the seam, standing still
+                target, ff = est.offset, np.zeros(3)
             if self._tracked:
                 self.stats.kinds[kind] = self.stats.kinds.get(kind, 0) + 1
             if kind == LOST:
                 if self._tracked and self.stop_reason is None:
                     self.stop_reason = self._lost_reason(d_next, est)
                 target, ff = self._c, np.zeros(3)
-            else:
+            elif not run_in:
                 target, ff = est.offset, est.slope * speed
         if kind != "idle":
             c, v = self._bounded(target, ff)
@@ -218,6 +226,14 @@ class SeamTracker:
         if self.keep_trace:
             self.trace.append(self.last)
         return c, v
+
+    def _run_in_target(self, d: float) -> float | None:
+        """During the run-in (the runner applies corrections, the arc is not on yet): the start of the
+        seam ahead, or None if none is within reach."""
+        span = self.nominal.arc_span(d, margin=RUN_IN_REACH)
+        if span is None or d >= span[0]:
+            return None
+        return span[0]
 
     def _bounded(self, target: np.ndarray, ff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The offset moves towards the target by at most max_rate × cycle; the velocity fed forward is
