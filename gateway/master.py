@@ -105,7 +105,8 @@ class Feedback:
     torque: np.ndarray        # N·m, link side (motor torque actual × gear)
     statusword: list
     states: list
-    late: int                 # TPDOs that arrived after the deadline (or not at all) this cycle
+    late: int                 # TPDOs after the deadline (or missing) this cycle; on a wire model also the set-points
+                              # (RPDOs) that reached the wire only after the SYNC they were meant for
 
 
 @dataclass
@@ -157,6 +158,7 @@ class Master:
         self._last_rx = 0.0
         self._missed_run = 0
         self._wired = hasattr(self.bus, "advance")
+        self._missed_sync = 0
         self._tx = can.Message(is_extended_id=False, check=False)
         self.bus_load = bus_load(self.layout, len(self.config.nodes), self.config.cycle, self.config.bitrate,
                                  self.config.heartbeat_period)
@@ -557,6 +559,10 @@ class Master:
             for a in order:
                 if not a.seen or (horizon is not None and a.rx_time > horizon):
                     late += 1
+            # and the set-points that missed their SYNC on the wire (an overloaded bus starves low priorities)
+            missed = self.bus.wire.missed_sync if hasattr(self.bus, "wire") else 0
+            late += missed - self._missed_sync
+            self._missed_sync = missed
             if cfg.realtime:
                 self._missed(late)
             return late

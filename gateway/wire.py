@@ -20,6 +20,8 @@ import can
 from gateway.protocol.framelen import frame_bits
 
 STUFFING_MODES = ("exact", "worst", "nominal")
+WALL_CLOCK = 1e9          # s: a timestamp above this is the wall clock (2001 on), below it simulated time
+SYNC_ID = 0x080
 
 
 def stuffed_bits(msg: can.Message) -> int:
@@ -84,6 +86,7 @@ class Wire:
         self.free_at = 0.0
         self.busy_time = 0.0          # seconds of wire used, for load figures
         self.frames = 0
+        self.missed_sync = 0          # frames queued before a SYNC that only went out after it (late set-points)
         self._pending: list[_Pending] = []
         self._seq = 0
         self._lock = threading.RLock()
@@ -117,6 +120,9 @@ class Wire:
                 contenders = [p for p in self._pending if p.ready <= start]
                 winner = min(contenders, key=lambda p: (p.arbitration_id, p.seq))
                 self._pending.remove(winner)
+                if winner.arbitration_id == SYNC_ID:
+                    # what was queued before this SYNC and is still waiting misses it: a late set-point
+                    self.missed_sync += sum(1 for p in self._pending if p.ready < winner.ready)
                 duration = self.bits(winner.msg) / self.bitrate
                 end = start + duration
                 self.free_at = end
@@ -160,6 +166,11 @@ class WiredBus(can.BusABC):
         super().__init__(channel=getattr(inner, "channel_id", None))
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self.wall_clock and (not msg.timestamp or msg.timestamp > WALL_CLOCK):
+            # On the simulated clock, a frame stamped by the wall clock (boot-up, SDO configuration before the
+            # first SYNC) has no place on the wire's timeline: it passes as on a wire-less virtual bus.
+            self.inner.send(msg, timeout)
+            return
         ready = msg.timestamp if msg.timestamp else time.time()
         copy = can.Message(timestamp=ready, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                            is_remote_frame=msg.is_remote_frame, dlc=msg.dlc, data=bytes(msg.data),
