@@ -55,7 +55,8 @@ class MasterConfig:
     stop_timeout: float = 3.0           # s (cycle time), for the axes to come to rest after a quick stop
     tpdo_timeout: float = 1.0           # s (wall), lockstep: a cycle's TPDOs not in by then → stop
     deadline: float = 0.8               # real time: fraction of the cycle by which TPDOs must be in
-    missed_limit: int = 3               # real time: consecutive cycles with a TPDO missing → stop
+    missed_limit: int = 10              # real time: consecutive cycles with a TPDO missing → stop (10 ms at 1 ms,
+                                        # the order of a drive's own SYNC-loss watchdog)
     bitrate: int = 1_000_000            # bit/s the configuration is checked against
     check_identity: bool = True         # device type and vendor/product against the EDS
     peripherals: tuple[int, ...] = ()   # other nodes (a seam sensor): booted and started, not driven
@@ -710,10 +711,10 @@ def _clamp16(x: float) -> int:
 
 
 def _sleep_until(t_wall: float) -> None:
-    """Sleep until a monotonic time, spinning the last 0.3 ms for accuracy."""
+    """Sleep until a monotonic time: sleep to 0.3 ms before it, then yield in a loop for accuracy (yielding,
+    not spinning: a thread that spins holds the GIL and a plant in the same process could not answer)."""
     while True:
         left = t_wall - time.monotonic()
         if left <= 0:
             return
-        if left > 0.0003:
-            time.sleep(left - 0.0003)
+        time.sleep(left - 0.0003 if left > 0.0003 else 0)

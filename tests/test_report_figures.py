@@ -65,7 +65,7 @@ def test_totals_duration_cycles_and_seam_frames(run):
     assert tot["real_time_factor"] == pytest.approx((t[-1] - t[0]) / (wall[-1] - wall[0]), rel=1e-9)
     valid = [m.valid for _, m in rec["/seam/frames"]]
     assert tot["seam_frames"]["count"] == len(valid) and tot["seam_frames"]["valid"] == sum(valid)
-    assert tot["seam_frames"]["late"] == sum(m.late_frames for _, m in rec["/run/cycle"])
+    assert tot["late_frames"] == sum(m.late_frames for _, m in rec["/run/cycle"])
     assert tot["stop_reason"] == "drive fault" and report["summary"]["program"] == "synthetic.yaml"
     ct = _arr(rec["/run/cycle"], lambda m: m.compute_time)
     assert tot["compute_time_s"]["max"] == pytest.approx(ct.max()) and tot["compute_time_s"]["over_period"] == 0

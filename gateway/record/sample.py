@@ -23,8 +23,8 @@ class CycleSample:
     mode: 0x6041 and 0x6061 per drive; following_error: q_cmd − q_act as the drive reports it (rad, link);
     tcp_cmd/tcp_act: FK of the above (world); correction: the seam correction in the command (m, world);
     move/kind/segment/path_distance/arc_on: the runner's CycleCommand fields (move is the
-    program instruction index, None when idle); late_frames: seam frames that came too late
-    for this cycle; compute_time: the controller's wall-clock time for the cycle (s); bus_bits: give it when a
+    program instruction index, None when idle); late_frames: frames of this cycle that
+    came too late or not at all (TPDOs after the deadline, set-points that missed their SYNC on a wire model); compute_time: the controller's wall-clock time for the cycle (s); bus_bits: give it when a
     wire model knows the cycle's bits, else the recorder counts the frames it logged (nominal and worst case).
     qd_cmd/tau_cmd (feed-forward) and error_code (0x603F per drive) are optional, but a run gives them always
     or never.

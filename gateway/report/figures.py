@@ -77,6 +77,7 @@ def build(data: RunData, summary: dict | None = None) -> dict:
         "torque_Nm": _torques(c, meta, names),
         "tracking": tracking(data),
         "seam_frames": _seam_stats(data),
+        "late_frames": int(c["late_frames"].sum()),     # TPDOs after their deadline, set-points after their SYNC
         "faults": faults(data),
         "stop_reason": summary.get("stop_reason"),
         "bus": bus(data),
@@ -143,7 +144,6 @@ def _seam_stats(data: RunData) -> dict:
     s = data.seam
     valid = s["valid"].astype(bool)
     return {"count": int(len(valid)), "valid": int(valid.sum()), "invalid": int((~valid).sum()),
-            "late": int(data.cycles["late_frames"].sum()),
             "latency_s": stats(s["t"] - s["t_capture"]) if len(valid) else None,
             "sensor_error_m": sensor_error(data)}
 

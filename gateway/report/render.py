@@ -58,7 +58,7 @@ def summary_rows(report: dict) -> list[tuple[str, str]]:
     rows.append(("faults", f"{fl['count']} drive fault{'s' if fl['count'] != 1 else ''}"
                            + (f", {fl['error_events']} error event{'s' if fl['error_events'] != 1 else ''}"
                               if fl["error_events"] else "")))
-    rows.append(("late seam frames", str(tot["seam_frames"]["late"])))
+    rows.append(("late frames", f"{tot['late_frames']} (TPDOs after their deadline, set-points after their SYNC)"))
     rows.append(("stop", tot["stop_reason"] or "program finished"))
     return rows
 
