@@ -102,8 +102,8 @@ def document(report: dict, plots: dict[str, str]) -> list[tuple]:
     if tr.get("note"):
         doc.append(("p", tr["note"] + "."))
     sf = tot["seam_frames"]
-    doc.append(("p", f"Seam frames: {sf['count']} ({sf['valid']} valid, {sf['invalid']} invalid), "
-                     f"{sf['late']} late; arc on for {tr['arc_on_cycles']} cycles."))
+    doc.append(("p", f"Seam frames: {sf['count']} ({sf['valid']} valid, {sf['invalid']} invalid); "
+                     f"arc on for {tr['arc_on_cycles']} cycles."))
 
     doc.append(("h2", "Moves"))
     mrows = []
