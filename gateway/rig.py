@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,11 @@ from gateway.feedforward import FeedForward
 from gateway.master import Master, MasterConfig, MasterError
 from gateway.motion import RUN_PROGRAM, load_program
 from gateway.protocol.cia402 import Mode
+
+
+# A plant in its own process: bounds for one that hangs, not for speed (a VM starts it ~35x slower than a host)
+PLANT_START_TIMEOUT = 300.0     # s, until `hil drives` says it serves
+PLANT_STOP_TIMEOUT = 60.0       # s, from SIGTERM to its exit
 
 
 class RigError(RuntimeError):
@@ -84,6 +90,7 @@ class Rig:
         self.spec = BusSpec.parse(options.bus)
         self.plant = None
         self.plant_process: subprocess.Popen | None = None
+        self._plant_log: Path | None = None       # the plant process's stdout and stderr
         self._plant_bus = None
         self.master: Master | None = None
         self.runner = None
@@ -121,15 +128,42 @@ class Rig:
             raise RigError("fault injection needs the plant in this process (a virtual bus)")
         elif mode == "process":
             nodes = ",".join(str(n) for n in opt.nodes)
+            # no stored parameters: the same drives as an in-process plant, whatever a commissioning session saved
             cmd = [sys.executable, "-m", "gateway.cli", "drives", "--bus", str(self.spec), "--nodes", nodes,
-                   "--robot", self.robot.name]
-            self.plant_process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            time.sleep(0.2)
-            if self.plant_process.poll() is not None:
-                err = (self.plant_process.stderr.read() or "").strip().splitlines()
-                raise RigError(f"the plant process ended at once: {err[-1] if err else 'no message'}")
+                   "--robot", self.robot.name, "--storage", ""]
+            # its output to a file, not a pipe nobody reads (a full pipe would stall the plant)
+            fd, path = tempfile.mkstemp(prefix="hil-plant-", suffix=".log")
+            self._plant_log = Path(path)
+            with os.fdopen(fd, "w") as out:
+                self.plant_process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out,
+                                                      stderr=subprocess.STDOUT, text=True)
+            self._wait_plant_serving()
         elif mode != "none":
             raise RigError(f"plant {opt.plant!r}: expected auto, inprocess, process or none")
+
+    def _wait_plant_serving(self) -> None:
+        """Until the plant process says it serves: its drives are on the bus only then, and a master's NMT
+        reset before that goes unanswered (importing pinocchio and fmpy takes seconds, far more in a VM)."""
+        end = time.monotonic() + PLANT_START_TIMEOUT
+        while "serving " not in self._plant_said():
+            code = self.plant_process.poll()
+            if code is not None:
+                raise RigError(f"the plant process (hil drives) ended with exit {code} before serving: "
+                               f"{self._plant_last_line()}")
+            if time.monotonic() > end:
+                raise RigError(f"the plant process did not serve within {PLANT_START_TIMEOUT:g} s "
+                               f"({self._plant_last_line()})")
+            time.sleep(0.1)
+
+    def _plant_said(self) -> str:
+        try:
+            return self._plant_log.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def _plant_last_line(self) -> str:
+        lines = self._plant_said().strip().splitlines()
+        return lines[-1].removeprefix("hil: error: ") if lines else "no message"
 
     def _prepare_tracking(self) -> None:
         """Read the recording and place it in the world along the program (before anything starts: a bad
@@ -159,12 +193,22 @@ class Rig:
             self._plant_bus.shutdown()
             self._plant_bus = None
         if self.plant_process is not None:
-            self.plant_process.send_signal(signal.SIGINT)
+            process = self.plant_process
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)       # `hil drives` stops its drives and exits on SIGTERM
             try:
-                self.plant_process.wait(timeout=5)
+                code = process.wait(timeout=PLANT_STOP_TIMEOUT)
             except subprocess.TimeoutExpired:
-                self.plant_process.kill()
+                process.kill()
+                code = process.wait()
+                self._event(f"the plant process did not stop within {PLANT_STOP_TIMEOUT:g} s of SIGTERM: killed")
+            else:
+                if code != 0:
+                    self._event(f"the plant process ended with exit {code}: {self._plant_last_line()}")
             self.plant_process = None
+        if self._plant_log is not None:
+            self._plant_log.unlink(missing_ok=True)
+            self._plant_log = None
 
     def _event(self, text: str) -> None:
         t = self.master.t if self.master is not None else 0.0
