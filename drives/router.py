@@ -12,13 +12,15 @@ from typing import Callable
 
 import can
 
+from gateway.bus import FrameSender
+
 
 class Router:
     def __init__(self, bus: can.BusABC, *, on_sync: Callable[[int | None, float], None] | None = None):
         self.bus = bus
         self.on_sync = on_sync
         self.devices: list = []
-        self._tx = can.Message(is_extended_id=False, check=False)
+        self._tx = FrameSender(bus)
         self._routes: dict[int, object] = {}
         self._sync_ids: frozenset[int] = frozenset()
 
@@ -77,13 +79,7 @@ class Router:
 
     def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
         """What devices transmit through; ``timestamp`` (virtual bus) is the simulated time of the frame."""
-        # one Message reused: every bus copies or serialises the frame inside send()
-        msg = self._tx
-        msg.arbitration_id = cob_id
-        msg.data = data
-        msg.dlc = len(data)
-        msg.timestamp = time.time() if timestamp is None else timestamp
-        self.bus.send(msg)
+        self._tx.send(cob_id, data, time.time() if timestamp is None else timestamp)
 
 
 class RouterThread:

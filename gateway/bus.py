@@ -38,21 +38,40 @@ class BusSpec:
             raise BusSpecError(f"bus spec {text!r}: unknown interface {interface!r} (python-can knows: {known})")
         bitrate = None
         if m["bitrate"] is not None:
-            bitrate = _parse_bitrate(m["bitrate"], text)
+            bitrate = parse_bitrate(m["bitrate"], f"bus spec {text!r}: ")
         return cls(interface, m["channel"], bitrate)
 
     def __str__(self) -> str:
         return f"{self.interface}:{self.channel}" + (f"@{self.bitrate}" if self.bitrate else "")
 
 
-def _parse_bitrate(raw: str, text) -> int:
+def parse_bitrate(raw: str, where: str = "") -> int:
+    """'1000000', '500k', '1M' → bit/s; ``where`` prefixes the refusal (e.g. the bus spec it came in)."""
     m = re.fullmatch(r"(\d+(?:\.\d+)?)([kKM]?)(?:bit/s|bps)?", raw.strip())
     if not m:
-        raise BusSpecError(f"bus spec {text!r}: bitrate {raw!r} is not a number (e.g. 1000000, 500k, 1M)")
+        raise BusSpecError(f"{where}bitrate {raw!r} is not a number (e.g. 1000000, 500k, 1M)")
     value = int(round(float(m[1]) * _SI[m[2]]))
     if not 5_000 <= value <= 8_000_000:
-        raise BusSpecError(f"bus spec {text!r}: bitrate {value} bit/s is outside 5 kbit/s .. 8 Mbit/s")
+        raise BusSpecError(f"{where}bitrate {value} bit/s is outside 5 kbit/s .. 8 Mbit/s")
     return value
+
+
+class FrameSender:
+    """Sends frames through one Message object it reuses: every bus copies or serialises a frame inside send(),
+    and building a Message per frame was a measurable share of a lockstep cycle."""
+
+    def __init__(self, bus: can.BusABC):
+        self.bus = bus
+        self.msg = can.Message(is_extended_id=False, check=False)
+
+    def send(self, cob_id: int, data: bytes, timestamp: float) -> can.Message:
+        msg = self.msg
+        msg.arbitration_id = cob_id
+        msg.data = data
+        msg.dlc = len(data)
+        msg.timestamp = timestamp
+        self.bus.send(msg)
+        return msg
 
 
 def open_bus(spec: "str | BusSpec", *, receive_own_messages: bool = False, wire_clock: str = "wall",

@@ -13,54 +13,13 @@ import sys
 import time
 from pathlib import Path
 
+from gateway.arguments import bitrate, bus_spec, duration, node_list
+
 EXIT_FAIL, EXIT_USAGE = 1, 2
 
 
 class UsageError(ValueError):
     """A bad argument value; one line."""
-
-
-# ---- argument types -----------------------------------------------------------------------------------------
-def duration(text: str) -> float:
-    """'1ms', '2 ms', '500us', '0.001', '0.001s' → seconds."""
-    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(ms|us|µs|s)?\s*", text)
-    if not m:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a duration (e.g. 1ms, 2ms, 500us, 0.001)")
-    value = float(m[1]) * {None: 1.0, "s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}[m[2]]
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return value
-
-
-def node_list(text: str) -> tuple[int, ...]:
-    """'1-6', '1,2,3', '1-3,5' → node ids."""
-    nodes: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
-        if not m:
-            raise argparse.ArgumentTypeError(f"{text!r}: nodes are ids or ranges, e.g. 1-6 or 1,2,5")
-        a, b = int(m[1]), int(m[2] or m[1])
-        if not (1 <= a <= b <= 127):
-            raise argparse.ArgumentTypeError(f"{text!r}: node ids must lie in 1..127, ranges low-high")
-        nodes.extend(range(a, b + 1))
-    return tuple(sorted(set(nodes)))
-
-
-def bitrate(text: str) -> int:
-    from gateway.bus import BusSpecError, _parse_bitrate
-    try:
-        return _parse_bitrate(text, text)
-    except BusSpecError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def bus_spec(text: str) -> str:
-    from gateway.bus import BusSpec, BusSpecError
-    try:
-        return str(BusSpec.parse(text))
-    except BusSpecError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 # ---- commands -----------------------------------------------------------------------------------------------

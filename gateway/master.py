@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from gateway.bus import BusSpecError, open_bus
+from gateway.bus import BusSpecError, FrameSender, open_bus
 from gateway.busload import compute as bus_load
 from gateway.pdo_layout import LAYOUTS, Layout
 from gateway.protocol import emcy, nmt
@@ -160,7 +160,7 @@ class Master:
         self._missed_run = 0
         self._wired = hasattr(self.bus, "advance")
         self._missed_sync = 0
-        self._tx = can.Message(is_extended_id=False, check=False)
+        self._tx = FrameSender(self.bus)
         self.bus_load = bus_load(self.layout, len(self.config.nodes), self.config.cycle, self.config.bitrate,
                                  self.config.heartbeat_period)
 
@@ -178,14 +178,8 @@ class Master:
 
     # ---- frames -------------------------------------------------------------------------------------------
     def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
-        # one Message reused: a bus copies or serialises a frame in send(), the tap formats it at once
-        msg = self._tx
-        msg.arbitration_id = cob_id
-        msg.data = data
-        msg.dlc = len(data)
-        msg.timestamp = time.time() if timestamp is None else timestamp
-        self.bus.send(msg)
-        if self.tap is not None:
+        msg = self._tx.send(cob_id, data, time.time() if timestamp is None else timestamp)
+        if self.tap is not None:        # it formats the frame at once: the reused Message is safe to hand over
             self.tap(msg, False)
 
     def _receive(self, timeout: float) -> can.Message | None:

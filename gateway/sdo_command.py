@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import can
 
 import drives
+from gateway.arguments import node_id, positive
 from drives.od import (BOOLEAN, BYTES_TYPES, FLOAT_TYPES, REAL32, STRING_TYPES, VISIBLE_STRING, Entry, OdError,
                        OdLookupError, OdModel, key_text)
 from drives.pdo import INVALID
@@ -70,10 +71,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="bus spec INTERFACE:CHANNEL[@BITRATE], e.g. virtual:rig0, socketcan:vcan0@1000000")
     p.add_argument("--eds", default=str(drives.SERVO_EDS), metavar="PATH",
                    help="the node's EDS (default: the simulated servo drive's, drives/eds/servo.eds)")
-    p.add_argument("--timeout", type=_timeout, default=DEFAULT_TIMEOUT, metavar="S",
+    p.add_argument("--timeout", type=positive("timeout", "s", maximum=60), default=DEFAULT_TIMEOUT, metavar="S",
                    help=f"seconds to wait for each SDO response (default {DEFAULT_TIMEOUT:g})")
     p.add_argument("--block", action="store_true", help="use SDO block transfers for every read and write")
-    p.add_argument("node", type=_node_id, metavar="NODE", help="node id 1..127")
+    p.add_argument("node", type=node_id, metavar="NODE", help="node id 1..127")
     actions = p.add_subparsers(dest="sdo_action", metavar="ACTION", required=True)
     a = actions.add_parser("read", help="read objects, typed by the EDS, with name and unit")
     a.add_argument("objects", nargs="+", metavar="OBJ", help="index:sub or EDS name")
@@ -109,26 +110,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     actions.add_parser("store", help='save the parameters in the node: 0x1010:01 = "save"')
     actions.add_parser("restore", help='restore the defaults: 0x1011:01 = "load" (active after the next reset)')
     return p
-
-
-def _node_id(text: str) -> int:
-    try:
-        n = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"node id {text!r} is not a number") from None
-    if not 1 <= n <= 127:
-        raise argparse.ArgumentTypeError(f"node id {n} is outside 1..127")
-    return n
-
-
-def _timeout(text: str) -> float:
-    try:
-        t = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"timeout {text!r} is not a number of seconds") from None
-    if not 0 < t <= 60:
-        raise argparse.ArgumentTypeError(f"timeout {t:g} s is outside 0..60 s")
-    return t
 
 
 def run(args) -> int:

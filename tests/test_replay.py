@@ -7,23 +7,14 @@ import can
 from gateway.cli import main
 from gateway.replay import ReplayOptions, is_master_frame, is_tpdo, replay
 from gateway.rig import Rig, RunOptions
+from programs import program
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "recordings"
 
-SHORT = """
-program: short
-robot: weld6
-defaults:
-  linear:  {velocity: 250, acceleration: 2000, jerk: 20000}
-  angular: {velocity: 90, acceleration: 360, jerk: 3600}
-  joint_speed: 50
-tools:
-  torch22: {xyz: [56.2, 0, 389.0], rpy: [0, 22, 0]}
-tool: torch22
-instructions:
+SHORT = program("short", """
   - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
   - MOVL: {pose: {xyz: [1100, -60, 450], rpy: [180, -25, 180]}, speed: 100}
-"""
+""")
 
 
 def test_a_runs_can_log_replayed_against_the_plant_reproduces_the_drives_tpdos(tmp_path, capsys):

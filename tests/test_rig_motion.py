@@ -9,23 +9,14 @@ import robots
 from ruckig import InputParameter, OutputParameter, Result, Ruckig
 
 from gateway.rig import Rig, RunOptions
+from programs import program
 
-PROGRAM = """
-program: rig_acceptance
-robot: weld6
-defaults:
-  linear:  {velocity: 250, acceleration: 2000, jerk: 20000}
-  angular: {velocity: 90, acceleration: 360, jerk: 3600}
-  joint_speed: 50
-tools:
-  torch22: {xyz: [56.2, 0, 389.0], rpy: [0, 22, 0]}
-tool: torch22
-instructions:
+PROGRAM = program("rig_acceptance", """
   - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
   - MOVL: {pose: {xyz: [1100, 60, 450], rpy: [180, -25, 180]}, speed: 100}
   - MOVL: {pose: {xyz: [1220, 60, 420], rpy: [180, -25, 180]}, speed: 100}
   - MOVJ: {joints: [0, 0, 0, 0, -90, 0]}
-"""
+""")
 V, A, J = 0.100, 2.0, 20.0           # the moves' travel speed and the linear limits, SI
 
 

@@ -5,20 +5,9 @@ import pytest
 from gateway.motion import ProgramError
 from gateway.protocol.cia402 import State
 from gateway.rig import Rig, RunOptions
+from programs import program
 
-HEAD = """
-program: stops
-robot: weld6
-defaults:
-  linear:  {velocity: 250, acceleration: 2000, jerk: 20000}
-  angular: {velocity: 90, acceleration: 360, jerk: 3600}
-  joint_speed: 50
-tools:
-  torch22: {xyz: [56.2, 0, 389.0], rpy: [0, 22, 0]}
-tool: torch22
-instructions:
-  - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
-"""
+HEAD = program("stops", "  - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}\n")
 WELD = "  - MOVL: {pose: {xyz: [1100, 100, 450], rpy: [180, -25, 180]}, speed: 50}\n"
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import math
+
+from gateway.arguments import node_id, positive
 import sys
 from pathlib import Path
 
@@ -45,25 +47,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bus", dest="commission_bus", required=True, metavar="SPEC",
                    help="bus spec INTERFACE:CHANNEL[@BITRATE], e.g. virtual:rig0, socketcan:vcan0")
-    p.add_argument("node", type=_node_id, metavar="NODE", help="node id 1..127 (node n drives joint n)")
+    p.add_argument("node", type=node_id, metavar="NODE", help="node id 1..127 (node n drives joint n)")
     p.add_argument("--robot", default="weld6", help="robot description the limits come from (default weld6)")
-    p.add_argument("--target-bandwidth", type=_positive("target bandwidth", "Hz"), metavar="HZ",
+    p.add_argument("--target-bandwidth", type=positive("target bandwidth", "Hz"), metavar="HZ",
                    help="tune the velocity loop for this -3 dB bandwidth (default: measure only)")
-    p.add_argument("--tolerance", type=_positive("tolerance", "%"), default=10.0, metavar="PCT",
+    p.add_argument("--tolerance", type=positive("tolerance", "%"), default=10.0, metavar="PCT",
                    help="how close the measured bandwidth must come to the target, %% (default 10)")
     p.add_argument("--store", action="store_true", help='store the parameters in the node at the end (0x1010:01 "save")')
     p.add_argument("--report", type=Path, metavar="DIR",
                    help="write commission.json, plots (PNG) and the traces (CSV) into DIR")
     p.add_argument("--dcf", type=Path, metavar="FILE", help="save a DCF of the commissioned node")
-    p.add_argument("--cycle", type=_positive("cycle", "ms"), default=1.0, metavar="MS",
+    p.add_argument("--cycle", type=positive("cycle", "ms"), default=1.0, metavar="MS",
                    help="SYNC period of the tests, ms (default 1)")
-    p.add_argument("--fe-window", type=_positive("following-error window", "°"), default=1.0, metavar="DEG",
+    p.add_argument("--fe-window", type=positive("following-error window", "°"), default=1.0, metavar="DEG",
                    help="following-error window 0x6065, degrees of the joint (default 1)")
-    p.add_argument("--fe-timeout", type=_positive("following-error timeout", "ms"), default=10.0, metavar="MS",
+    p.add_argument("--fe-timeout", type=positive("following-error timeout", "ms"), default=10.0, metavar="MS",
                    help="following-error timeout 0x6066, ms (default 10)")
-    p.add_argument("--margin", type=_positive("margin", "°"), default=5.0, metavar="DEG",
+    p.add_argument("--margin", type=positive("margin", "°"), default=5.0, metavar="DEG",
                    help="degrees kept from each end of the joint's range (default 5)")
-    p.add_argument("--timeout", type=_positive("timeout", "s"), default=0.5, metavar="S",
+    p.add_argument("--timeout", type=positive("timeout", "s"), default=0.5, metavar="S",
                    help="seconds to wait for each SDO answer (default 0.5)")
     p.add_argument("--simulate", action="store_true",
                    help="serve the simulated drive for NODE in this process on the bus first (for a try on "
@@ -71,28 +73,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--sim-storage", type=Path, metavar="DIR",
                    help="with --simulate: the simulated drive's parameter memory (default: none, nothing survives)")
     return p
-
-
-def _node_id(text: str) -> int:
-    try:
-        n = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"node id {text!r} is not a number") from None
-    if not 1 <= n <= 127:
-        raise argparse.ArgumentTypeError(f"node id {n} is outside 1..127")
-    return n
-
-
-def _positive(what: str, unit: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} {text!r} is not a number of {unit}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{what} {text} {unit} must be positive")
-        return v
-    return parse
 
 
 def options_from(args):
