@@ -68,7 +68,6 @@ class AxisModel:
         v_link = self.v_max * inc
         a_link = self.a_max * inc
         return {
-            (0x1008, 0): "hil servo drive (FMU)",
             (0x1018, 4): 0x48494C00 + self.node_id,            # "HIL" + node: distinct serial per node
             (0x2030, 0): self.joint_name,
             (0x608F, 1): d.encoder_increments, (0x608F, 2): 1,

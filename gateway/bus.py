@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import can
 
+WALL_CLOCK = 1e9          # s: a frame's timestamp above this is the wall clock (2001 on), below it simulated time
 _SPEC = re.compile(r"^(?P<interface>[A-Za-z0-9_]+):(?P<channel>[^@]+?)(?:@(?P<bitrate>[^@]*))?$")
 _SI = {"": 1, "k": 1_000, "K": 1_000, "M": 1_000_000}
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from gateway.bus import BusSpecError, FrameSender, open_bus
+from gateway.bus import WALL_CLOCK, BusSpecError, FrameSender, open_bus
 from gateway.busload import compute as bus_load
 from gateway.pdo_layout import LAYOUTS, Layout
 from gateway.protocol import emcy, nmt
@@ -197,18 +197,24 @@ class Master:
         else:
             msg = self.bus.recv(timeout)
         if msg is not None:
-            if self.tap is not None:
-                self.tap(msg, True)
-            self._dispatch(msg)
+            self._received(msg)
         return msg
 
     def _drain(self) -> None:
         """Handle every frame already received, without pumping or waiting."""
-        recv, tap, dispatch = self.bus.recv, self.tap, self._dispatch
+        recv, received = self.bus.recv, self._received
         while (msg := recv(0.0)) is not None:
-            if tap is not None:
-                tap(msg, True)
-            dispatch(msg)
+            received(msg)
+
+    def _received(self, msg: can.Message) -> None:
+        """A frame in: to the recorder, then to whom it concerns."""
+        if self.tap is not None:
+            if self.cyclic and not self.config.realtime and msg.timestamp > WALL_CLOCK:
+                # lockstep on a real interface: the kernel stamps what arrives with the wall clock; the run's
+                # clock is the cycle's (the frames of this cycle answer its SYNC), so the record has one time axis
+                msg.timestamp = self.t
+            self.tap(msg, True)
+        self._dispatch(msg)
 
     def _dispatch(self, msg: can.Message) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
@@ -543,9 +549,7 @@ class Master:
                 got = False
                 while (msg := self.bus.recv(0.0)) is not None:
                     got = True
-                    if self.tap is not None:
-                        self.tap(msg, True)
-                    self._dispatch(msg)
+                    self._received(msg)
                 if all(a.seen for a in order) or not got:
                     if horizon is None and not all(a.seen for a in order) and time.monotonic() < deadline_wall:
                         continue

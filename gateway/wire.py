@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import can
 
+from gateway.bus import WALL_CLOCK
 from gateway.protocol.framelen import frame_bits
 
 STUFFING_MODES = ("exact", "worst", "nominal")
-WALL_CLOCK = 1e9          # s: a timestamp above this is the wall clock (2001 on), below it simulated time
 SYNC_ID = 0x080
 
 
