@@ -48,7 +48,7 @@ def wait_until(condition, timeout=5.0):
 def test_sdo_through_canopen(peer):
     plant, network, node = peer
     assert node.sdo["Device type"].raw == 0x00020192
-    assert node.sdo[0x1008].raw == "hil servo drive (FMU)"                  # segmented upload
+    assert node.sdo[0x1008].raw == node.object_dictionary[0x1008].default        # segmented upload, the EDS's
     assert node.sdo["Axis name"].raw == "joint_2_l"
     window = node.sdo["Following error window"].raw
     node.sdo["Following error window"].raw = window // 2
