@@ -67,12 +67,15 @@ class RunResult:
     stop_reason: str | None
     cycles: int
     sim_time: float
-    wall_time: float
+    wall_time: float                  # s, all of it: boot, the cycles, the report
     summary: dict = field(default_factory=dict)
+    cycle_wall_time: float = 0.0      # s, the cycles alone (the program, from the first cycle to the last)
 
     @property
     def realtime_factor(self) -> float:
-        return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
+        """Simulated time over the wall time of the cycles (boot and report are reported apart)."""
+        wall = self.cycle_wall_time or self.wall_time
+        return self.sim_time / wall if wall > 0 else math.inf
 
     @property
     def ok(self) -> bool:
@@ -98,6 +101,7 @@ class Rig:
         self.tracker = None
         self.sensor = None
         self.seam = None              # gateway.tracking.SeamSetup of the recording, when there is one
+        self.cycle_wall = self.cycle_sim = 0.0   # wall and simulated time of the program's cycles
         self.log = options.log or (lambda text: None)
         self.events: list[tuple[float, str]] = []
 
@@ -258,7 +262,11 @@ class Rig:
             if self.recorder is not None:
                 # boot, configuration, start and enabling: counted apart from the cycles of the program
                 self.recorder.boot_done()
+            loop0 = time.perf_counter()
+            t0 = master.t
             stop_reason = self._loop()
+            self.cycle_wall = time.perf_counter() - loop0
+            self.cycle_sim = master.t - t0
         except MasterError as exc:
             stop_reason = str(exc)
             self._event(f"stop: {stop_reason}")
@@ -272,7 +280,8 @@ class Rig:
             if self.master is not None:
                 self.master.close()
             self._stop_plant()
-        return RunResult(folder, summary.get("stop_reason"), cycles, sim, wall, summary)
+        return RunResult(folder, summary.get("stop_reason"), cycles, sim, wall, summary,
+                         cycle_wall_time=self.cycle_wall * sim / self.cycle_sim if self.cycle_sim else 0.0)
 
     def _open_recorder(self) -> None:
         opt = self.options
@@ -360,7 +369,8 @@ class Rig:
         out = {"program": str(self.options.program), "robot": self.robot.name, "bus": str(self.spec),
                "cycle": self.options.cycle, "realtime": self.options.realtime,
                "stop_reason": stop_reason, "sim_time": sim, "wall_time": wall,
-               "realtime_factor": sim / wall if wall > 0 else None,
+               "cycles_wall_time": self.cycle_wall, "cycles_sim_time": self.cycle_sim,
+               "realtime_factor": self.cycle_sim / self.cycle_wall if self.cycle_wall > 0 else None,
                "events": [(t, text) for t, text in self.events]}
         if m is not None:
             out.update(cycles=m.cycles, late_frames=m.stats.late_frames, missed_cycles=m.stats.missed_cycles,

@@ -69,6 +69,9 @@ class Estimate:
     next: float                     # m: the first inlier's d after it (nan if none)
 
 
+REUSE = 5e-5            # m of path over which a fit is evaluated again rather than recomputed
+
+
 class SeamQueue:
     """Entries sorted by path distance; old ones pruned behind the torch."""
 
@@ -80,6 +83,7 @@ class SeamQueue:
         self._cap = 0
         self._n = 0
         self.added = 0
+        self._memo = None           # (added, at, Estimate) of the last fit, see estimate()
 
     def __len__(self) -> int:
         return self._n
@@ -155,7 +159,22 @@ class SeamQueue:
         return d[i0:i1][keep], v[i0:i1][keep]
 
     def estimate(self, at: float) -> Estimate:
-        """The filtered offset at path distance ``at``."""
+        """The filtered offset at path distance ``at``.
+
+        The torch moves microns a cycle and frames come every few cycles: while no frame has come and ``at``
+        stays within REUSE of the last fit, the fit's line is evaluated at ``at`` rather than fitted again
+        (the line is the fit's own first-order expansion; over 50 µm of path its error is below 1e-8 m). Every
+        kind but LOST is such a line in ``at`` (a bridge, an extrapolation, a held lead-in); LOST is always
+        worked out afresh, so a stop is never decided on a reused estimate."""
+        memo = self._memo
+        if memo is not None and memo[0] == self.added and abs(at - memo[1]) <= REUSE:
+            e = memo[2]
+            return Estimate(e.kind, e.offset + e.slope * (at - memo[1]), e.slope, e.last, e.next)
+        e = self._estimate(at)
+        self._memo = (self.added, at, e) if e.kind != LOST else None
+        return e
+
+    def _estimate(self, at: float) -> Estimate:
         o = self.options
         half = o.window / 2
         d, v = self.inliers(at - half, at + half)

@@ -44,6 +44,7 @@ from .pose_history import PoseHistory
 from .seam_queue import EXTRAPOLATE, FIT, LOST, QueueOptions, SeamQueue, TrackerError
 
 RUN_IN_REACH = 0.2      # m: a seam starting this far ahead of the torch is the run-in's target
+PROJECT_WINDOW = 0.015  # m: where a seen seam point is looked for along the nominal path, around torch + look-ahead
 
 MODES = ("queue", "naive", "off")
 
@@ -171,7 +172,9 @@ class SeamTracker:
         near = d_torch + self._ahead
         # the seam ends where the arc-on stretch does: what the sensor sees past it is not on the next move
         span = self.nominal.arc_span(near, self._ahead + self.config.queue.bridge)
-        d = self.nominal.project(w, near=near, window=self._ahead + 0.05, span=span)
+        # d_torch + look-ahead is within millimetres of where the seam point lies along the path (a 40 mm chord
+        # of a 40 mm arc is 41.9 mm of it): search ±PROJECT_WINDOW there, not the whole neighbourhood
+        d = self.nominal.project(w, near=near, window=PROJECT_WINDOW, span=span)
         offset = w - self._nominal_point(d, span)
         st.valid += 1
         self.queue.add(d, offset)
