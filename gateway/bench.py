@@ -186,20 +186,27 @@ def bench_stack(rows, quick, out_dir: Path):
     from gateway.rig import Rig, RunOptions
     from gateway.motion import RUN_PROGRAM
     from gateway.tracking import DEFAULT_RECORDING
-    options = dict(program=RUN_PROGRAM, bag=DEFAULT_RECORDING, extra_cycles=50)
     runs = {}
-    for label, out in (("with recording", out_dir / "bench-run"), ("without recording", None)):
-        rig = Rig(RunOptions(out=out, **options))
-        result = rig.run()
+    for label, bag, out in (("tracked, recorded", DEFAULT_RECORDING, out_dir / "bench-tracked"),
+                            ("recorded", None, out_dir / "bench-recorded"),
+                            ("bare", None, None)):
+        result = Rig(RunOptions(program=RUN_PROGRAM, bag=bag, out=out, extra_cycles=50)).run()
         if result.stop_reason:
-            raise RuntimeError(f"bench stack run stopped: {result.stop_reason}")
+            raise RuntimeError(f"bench stack run ({label}) stopped: {result.stop_reason}")
         runs[label] = result
-    rec, bare = runs["with recording"], runs["without recording"]
-    _row(rows, "stack", "`hil run` default (2 tracked seams), 6 axes at 1 ms lockstep: real-time factor with "
-                        "plant + master + motion + seam sensor + tracking + recording",
-         rec.realtime_factor, "×", bare.realtime_factor, "the same run without recording")
-    _row(rows, "stack", "wall time per cycle", rec.wall_time / rec.cycles * 1e6, "µs",
-         bare.wall_time / bare.cycles * 1e6, "without recording")
+    per_cycle = {k: r.cycle_wall_time / r.cycles * 1e6 for k, r in runs.items()}
+    _row(rows, "stack", "the weld, 6 axes at 1 ms lockstep: plant + master + motion + recording, real-time factor "
+                        "over the cycles", runs["recorded"].realtime_factor, "×", runs["bare"].realtime_factor,
+         "the same without recording")
+    _row(rows, "stack", "the same, wall time per cycle", per_cycle["recorded"], "µs", per_cycle["bare"],
+         "without recording")
+    _row(rows, "stack", "`hil run` as shipped: + seam sensor on the bus + tracking, real-time factor",
+         runs["tracked, recorded"].realtime_factor, "×", runs["recorded"].realtime_factor, "without tracking")
+    _row(rows, "stack", "`hil run` as shipped, wall time per cycle", per_cycle["tracked, recorded"], "µs",
+         per_cycle["recorded"], "without tracking")
+    rec = runs["tracked, recorded"]
+    _row(rows, "stack", "`hil run` as shipped: boot and report around the cycles", rec.wall_time - rec.cycle_wall_time,
+         "s", None, "")
     _row(rows, "stack", "peak memory of the process (max RSS)", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
          / 1024.0, "MiB", None, "")
 
