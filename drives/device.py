@@ -229,9 +229,8 @@ class Device:
         self._apply_rpdo(p, data)
 
     def _apply_rpdo(self, p: pdos.Pdo, data: bytes) -> None:
-        values = self.values
-        for key, value in zip(p.layout.keys, p.layout.unpack_values(data)):
-            values[key] = value
+        layout = p.layout
+        self.values.update(zip(layout.keys, layout.unpack_values(data)))
         if self.on_rpdo is not None:
             self.on_rpdo(p.number)
 

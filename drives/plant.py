@@ -73,6 +73,7 @@ class Plant:
         self._tau_shaft = self.dyn.gravity(self._q).copy()     # the arm starts at rest, held
         self._free = np.zeros(n, dtype=bool)
         self._order: list[ServoDrive] = []
+        self._devices: list[Device] = []     # their devices, in the same order
         self._joint_of: list[int] = []
         self.peripherals: list = []          # other devices stepped with the plant (the seam sensor)
         self._cycle_us = 0               # 0x1006 in µs (0: the default period)
@@ -117,6 +118,7 @@ class Plant:
             self.close()
             raise
         self._held_free = None if self._free.all() else self._free     # the fast path when every joint moves
+        self._devices = [drive.dev for drive in self._order]
         self._next_tick = time.monotonic() + self.cycle
         if self.threaded:
             self._thread = threading.Thread(target=self._run, name=f"{self.name}-pump", daemon=True)
@@ -131,6 +133,7 @@ class Plant:
         for drive in self._order:
             drive.close()
         self._order.clear()
+        self._devices = []
         if self._owns_bus and self.bus is not None:
             self.bus.shutdown()
         self.bus = None
@@ -179,38 +182,34 @@ class Plant:
             self._last_sync_wall = time.monotonic()
             if self.clock_mode == "sync":
                 self._advance()
-            for drive in self._order:
-                drive.dev.send_sync_tpdos(counter)
+            devices = self._devices
+            for dev in devices:
+                dev.send_sync_tpdos(counter)
             for p in self.peripherals:
                 p.on_sync(counter, self)
-            now = self.time
-            for drive in self._order:
-                drive.dev.tick(now)
+            now = self.time_us * 1e-6
+            for dev in devices:
+                dev.tick(now)
 
     def _advance(self, physics: bool = True) -> None:
         """One cycle: the robot's loads into each FMU, step, then each drive's update (``physics=False``:
         the arm is at rest in its brakes, see _resting: only the drives' logic and the clock go on)."""
-        us = int(round(self.cycle * 1e6))
+        us = self._cycle_us or DEFAULT_CYCLE_US       # the period's whole µs (self.cycle is us * 1e-6)
         h = us * 1e-6
         order, joints = self._order, self._joint_of
         if physics:
             q, v = self._q, self._v
-            tau, m = self.dyn.coupled_loads(q, v, self._tau_shaft,
-                                            refresh_inertia=self.steps % INERTIA_REFRESH == 0, free=self._held_free)
-            tau, m = tau.tolist(), m.tolist()
-            for drive, j in zip(order, joints):
-                drive.set_load(tau[j], m[j])
-            for drive in order:
-                drive.step(h)
-            self.steps += 1
             shaft = self._tau_shaft
+            tau, m = self.dyn.coupled_loads(q, v, shaft, refresh_inertia=self.steps % INERTIA_REFRESH == 0,
+                                            free=self._held_free)
+            tau, m = tau.tolist(), m.tolist()
+            # each drive steps on its own load (computed above for all), so one loop does load, step, read
             for drive, j in zip(order, joints):
-                v[j] = drive.link_velocity
-                q[j] = drive.link_position
-                shaft[j] = drive.shaft_torque
+                q[j], v[j], shaft[j] = drive.step_loaded(h, tau[j], m[j])
+            self.steps += 1
         self.time_us += us
         self.cycles += 1
-        now = self.time
+        now = self.time_us * 1e-6
         for drive in order:
             drive.update(now)
         for p in self.peripherals:

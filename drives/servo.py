@@ -42,6 +42,9 @@ ABORT_NONE, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
 STANDSTILL_CYCLES = 5
 ACTUAL_VALUES = ((0x6041, 0), (0x6061, 0), (0x6062, 0), (0x6063, 0), (0x6064, 0), (0x606B, 0), (0x606C, 0),
                  (0x6074, 0), (0x6077, 0), (0x6078, 0), (0x60F4, 0), (0x60FD, 0))
+# The states as module names for the per-cycle code: ``State.X`` is a metaclass lookup (~90 ns) each time
+OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
+FAULT_REACTION_ACTIVE, FAULT = State.FAULT_REACTION_ACTIVE, State.FAULT
 
 
 class ServoDrive:
@@ -219,10 +222,20 @@ class ServoDrive:
             self.fmu.inputs[IN_FAULT_RESET] = 0.0
             self._fault_reset_pulse = False
 
+    def step_loaded(self, h: float, torque: float, inertia: float) -> tuple[float, float, float]:
+        """``set_load`` then ``step`` in one call (the plant's cycle): returns the link position and velocity
+        and the shaft torque after the step."""
+        inp = self.fmu.inputs
+        inp[IN_LOAD_TORQUE] = torque - self.external_torque
+        inp[IN_LOAD_INERTIA] = inertia
+        self.step(h)
+        out = self.out
+        return out[OUT_LINK_POSITION], out[OUT_LINK_VELOCITY], out[OUT_SHAFT_TORQUE]
+
     def update(self, now: float) -> None:
         """After the physics step: watch for faults, take the new commands, set the next demand, publish."""
         out = self.out
-        if out[OUT_FOLLOWING_ERROR_FAULT] > 0.5 and self.psm.state not in (State.FAULT_REACTION_ACTIVE, State.FAULT):
+        if out[OUT_FOLLOWING_ERROR_FAULT] > 0.5 and self.psm.state not in (FAULT_REACTION_ACTIVE, FAULT):
             self.fault(emcy.FOLLOWING_ERROR,
                        f"following error {abs(out[OUT_POSITION_DEMAND] - out[OUT_POSITION_ACTUAL]):.4g} rad "
                        f"beyond the window for {self.dev.values[(0x6066, 0)]} ms", now)
@@ -233,7 +246,8 @@ class ServoDrive:
         mode = v[(0x6060, 0)]
         if mode != self._mode:
             self._change_mode(mode)
-        self._demand(cw)
+        self._command(cw)
+        self._note_command()
         self._publish(now)
 
     # ---- commands ---------------------------------------------------------------------------------------
@@ -316,10 +330,6 @@ class ServoDrive:
         self._reached_for = 0
 
     # ---- the demand for the next cycle ------------------------------------------------------------------
-    def _demand(self, cw: int) -> None:
-        self._command(cw)
-        self._note_command()
-
     def _note_command(self) -> None:
         """Remember the command just handed to the FMU: a stop that begins before the next step starts from
         it (the motion already committed), not from the step before."""
@@ -343,20 +353,24 @@ class ServoDrive:
         limit = v[(0x6072, 0)] * 1e-3 * self._torque_base
         inp[IN_TORQUE_LIMIT_POSITIVE] = limit
         inp[IN_TORQUE_LIMIT_NEGATIVE] = limit
-        if psm.drive_function_enabled and (psm.stop is not None or psm.state is not State.OPERATION_ENABLED):
+        if psm.state is not OPERATION_ENABLED or psm.stop is not None:
+            # stopping, holding, disabled or in a fault (the usual cycle, following the mode, skips this)
+            if psm.drive_function_enabled:
+                inp[IN_BRAKE] = 0.0
+                self._stopping()                                # may complete the stop: then torque off now
+            if not psm.drive_function_enabled:
+                inp[IN_MODE] = FMU_OFF
+                inp[IN_BRAKE] = 1.0
+                self._hold = self.out[OUT_POSITION_ACTUAL]
+                return
             inp[IN_BRAKE] = 0.0
-            self._stopping()                                    # may complete the stop: then torque off now
-        if not psm.drive_function_enabled:
-            inp[IN_MODE] = FMU_OFF
-            inp[IN_BRAKE] = 1.0
-            self._hold = self.out[OUT_POSITION_ACTUAL]
-            return
-        inp[IN_BRAKE] = 0.0
-        if psm.stop is not None or psm.state is not State.OPERATION_ENABLED:
-            return
+            if psm.stop is not None or psm.state is not OPERATION_ENABLED:
+                return
+        else:
+            inp[IN_BRAKE] = 0.0
         mode = self._mode
         if mode == CSP:
-            target = self._clamp_limits(self._to_motor(v[(0x607A, 0)]))
+            target = self._clamp_limits((v[(0x607A, 0)] - self._shift) / self._k_motor)
             self._csp_prev = target
             inp[IN_MODE] = FMU_POSITION
             inp[IN_TARGET_POSITION] = target
@@ -556,9 +570,12 @@ class ServoDrive:
         if lo >= hi:                                            # CiA 402: min ≥ max switches the limits off
             self._limited = False
             return motor
-        lo_m, hi_m = self._to_motor(lo), self._to_motor(hi)
+        shift, k = self._shift, self._k_motor
+        lo_m, hi_m = (lo - shift) / k, (hi - shift) / k
         self._limited = not lo_m <= motor <= hi_m
-        return min(max(motor, lo_m), hi_m)
+        # min(max(motor, lo_m), hi_m), spelt out (the builtins cost more than the comparisons)
+        motor = lo_m if lo_m > motor else motor
+        return hi_m if hi_m < motor else motor
 
     _limited = False
 
@@ -612,28 +629,44 @@ class ServoDrive:
 
     _live_stamp = None
     _live: tuple = ()
+    _bits_state = None              # the state whose statusword bits _bits holds
+    _bits = 0
 
     def _publish(self, now: float) -> None:
         v = self.dev.values
-        actual = self._actual
-        for key in self._live_keys():
-            v[key] = actual(key)
+        live = self._live if self.dev.pdo_generation == self._live_stamp else self._live_keys()
+        if live:
+            out = self.out
+            for key in live:
+                # the two a CSP drive's TPDO carries, inline (as _actual computes them); the rest through it
+                index = key[0]
+                if index == 0x6064:
+                    v[key] = round(out[OUT_POSITION_ACTUAL] * self._k_motor) + self._shift
+                elif index == 0x6077:
+                    r = round(out[OUT_TORQUE_ACTUAL] * self._per_mille)
+                    v[key] = r if -32768 <= r <= 32767 else (32767 if r > 0 else -32768)
+                else:
+                    v[key] = self._actual(key)
         v[(0x6041, 0)] = self._statusword()
 
     def _statusword(self) -> int:
         psm = self.psm
-        sw = psm.statusword_bits() | SW_REMOTE
+        state = psm.state
+        if state is not self._bits_state:            # the state's bits change only with the state
+            self._bits_state = state
+            self._bits = psm.statusword_bits() | SW_REMOTE
+        sw = self._bits
         out = self.out
         if out[OUT_TORQUE_SATURATED] > 0.5 or self._limited:
             sw |= SW_INTERNAL_LIMIT
-        if self.fault_code and psm.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+        if self.fault_code and state is not FAULT and state is not FAULT_REACTION_ACTIVE:
             sw |= SW_WARNING
         mode = self._mode
-        if psm.state is State.QUICK_STOP_ACTIVE or (psm.stop is not None and psm.state is State.OPERATION_ENABLED):
+        if state is QUICK_STOP_ACTIVE or (psm.stop is not None and state is OPERATION_ENABLED):
             if self._still >= STANDSTILL_CYCLES or psm.stop is None:
                 sw |= SW_TARGET_REACHED
             return sw
-        if psm.state is not State.OPERATION_ENABLED:
+        if state is not OPERATION_ENABLED:
             return sw
         if mode in (CSP, CSV, CST):
             sw |= SW_OMS12                                       # drive follows the command value

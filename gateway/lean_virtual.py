@@ -3,8 +3,9 @@
 ``VirtualBus.send`` deep-copies each frame for every other instance on the channel (~7 µs a frame, DESIGN.md §7)
 and every put/get goes through a locked condition: most of a lockstep cycle's cost. This subclass shares
 python-can's channel registry, so it talks to plain ``VirtualBus`` instances (the ``canopen`` library's, a
-user's) exactly as they talk to each other. It builds each receiver's copy with the Message constructor instead
-of ``deepcopy``, and its own receive queue takes frames without the lock unless its owner is blocked waiting.
+user's) exactly as they talk to each other. It builds each receiver's copy by filling a bare Message's slots
+(what the constructor does, without its keyword-argument call: ~0.3 µs instead of ~1.5) rather than by
+``deepcopy``, and its own receive queue takes frames without the lock unless its owner is blocked waiting.
 """
 from __future__ import annotations
 
@@ -72,19 +73,37 @@ class LeanVirtualBus(VirtualBus):
             self.queue = fast
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
-        data = bytes(msg.data)
+        remote = msg.is_remote_frame
+        data = msg.data
         own = self.queue
+        own_too = self.receive_own_messages
         all_sent = True
         for bus_queue in self.channel:
-            if bus_queue is own and not self.receive_own_messages:
+            if bus_queue is own and not own_too:
                 continue
-            copy = Message(timestamp=timestamp, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                           is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-                           channel=self.channel_id, dlc=msg.dlc, data=data, is_fd=msg.is_fd,
-                           is_rx=bus_queue is not own, bitrate_switch=msg.bitrate_switch,
-                           error_state_indicator=msg.error_state_indicator, check=False)
+            # the Message constructor's work, slot by slot; each receiver its own bytearray
+            copy = _new(Message)
+            copy.timestamp = timestamp
+            copy.arbitration_id = msg.arbitration_id
+            copy.is_extended_id = msg.is_extended_id
+            copy.is_remote_frame = remote
+            copy.is_error_frame = msg.is_error_frame
+            copy.channel = self.channel_id
+            copy.is_fd = msg.is_fd
+            copy.is_rx = bus_queue is not own
+            copy.bitrate_switch = msg.bitrate_switch
+            copy.error_state_indicator = msg.error_state_indicator
+            copy.data = bytearray() if remote or data is None else bytearray(data)
+            copy.dlc = msg.dlc
+            if type(bus_queue) is _FastQueue:
+                bus_queue.queue.append(copy)
+                if bus_queue._waiting:
+                    with bus_queue.not_empty:
+                        bus_queue.not_empty.notify()
+                continue
             try:
                 bus_queue.put(copy, block=True, timeout=timeout)
             except queue.Full:
@@ -93,10 +112,28 @@ class LeanVirtualBus(VirtualBus):
             raise CanOperationError("Could not send message to one or more recipients")
 
     def recv(self, timeout: float | None = None) -> Message | None:
-        if timeout == 0 and not self._filters:
-            self._check_if_open()
+        if timeout == 0 and self._open and not self._filters:
             try:
                 return self.queue.queue.popleft()
             except IndexError:
                 return None
         return super().recv(timeout)
+
+    def take_all(self) -> list[Message]:
+        """Every frame already received, in order, without waiting (as ``recv(0)`` until None would give,
+        one call instead of one per frame); only for a bus without filters."""
+        if not self._open:
+            self._check_if_open()
+        if self._filters:
+            raise CanOperationError("take_all() is for a bus without receive filters")
+        q = self.queue.queue
+        out = []
+        pop = q.popleft
+        try:
+            while True:
+                out.append(pop())
+        except IndexError:
+            return out
+
+
+_new = object.__new__

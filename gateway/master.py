@@ -35,6 +35,9 @@ SYNC_COB_ID = 0x080
 RPDO_BASE = (0x200, 0x300, 0x400, 0x500)
 TPDO_BASE = (0x180, 0x280, 0x380, 0x480)
 CW_QUICK_STOP = 0x0B        # enable operation with bit 2 cleared: the quick stop command from OPERATION ENABLED
+# for the per-cycle code: ``State.X`` is a metaclass lookup (~90 ns) each time
+_FAULT_STATES = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+_STATE_OF: dict[int, State] = {}     # decode_state memo: a statusword's state (pure, 16-bit keys)
 
 
 class MasterError(RuntimeError):
@@ -144,6 +147,8 @@ class Master:
         self._tx_struct = self.layout.tpdos[0].struct()
         self._tpdo_cob = {TPDO_BASE[0] + n: self.axes[n] for n in self.config.nodes}
         self._rpdo_cob = {n: RPDO_BASE[0] + n for n in self.config.nodes}
+        self._rpdo_of = [(a, self._rpdo_cob[a.node]) for a in self._order]
+        self._torque_mode = self.config.mode == Mode.CYCLIC_SYNC_TORQUE
         self._sdo_rx: dict[int, list[bytes]] = {0x580 + n: [] for n in range(1, 128)}
         self._sdo: dict[int, SdoClient] = {}
         self._listeners: dict[int, object] = {}
@@ -161,6 +166,8 @@ class Master:
         self._wired = hasattr(self.bus, "advance")
         self._missed_sync = 0
         self._tx = FrameSender(self.bus)
+        # the in-process virtual bus hands over what it holds in one call (no receive filters are set here)
+        self._take_all = getattr(self.bus, "take_all", None)
         self.bus_load = bus_load(self.layout, len(self.config.nodes), self.config.cycle, self.config.bitrate,
                                  self.config.heartbeat_period)
 
@@ -201,10 +208,30 @@ class Master:
         return msg
 
     def _drain(self) -> None:
-        """Handle every frame already received, without pumping or waiting."""
-        recv, received = self.bus.recv, self._received
-        while (msg := recv(0.0)) is not None:
-            received(msg)
+        """Handle every frame already received, without pumping or waiting.
+
+        What _received does, with the cycle's TPDOs handled inline (most frames of a cycle are)."""
+        take = self._take_all
+        if take is None:
+            recv, received = self.bus.recv, self._received
+            while (msg := recv(0.0)) is not None:
+                received(msg)
+            return
+        tap = self.tap
+        restamp = self.cyclic and not self.config.realtime
+        tpdo_axis = self._tpdo_cob.get
+        tpdo, dispatch = self._tpdo, self._dispatch
+        while batch := take():
+            for msg in batch:
+                if tap is not None:
+                    if restamp and msg.timestamp > WALL_CLOCK:
+                        msg.timestamp = self.t
+                    tap(msg, True)
+                axis = tpdo_axis(msg.arbitration_id)
+                if axis is not None and not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id):
+                    tpdo(axis, msg)
+                else:
+                    dispatch(msg)
 
     def _received(self, msg: can.Message) -> None:
         """A frame in: to the recorder, then to whom it concerns."""
@@ -249,10 +276,14 @@ class Master:
             self._event(f"node {axis.node}: TPDO1 of {len(msg.data)} bytes does not match the configured map")
             return
         axis.statusword, axis.position, axis.torque = sw, pos, torque
-        axis.state = decode_state(sw)
+        state = _STATE_OF.get(sw)
+        if state is None:
+            state = _STATE_OF[sw] = decode_state(sw)
+        axis.state = state
         axis.seen = True
-        axis.rx_time = msg.timestamp
-        self._last_rx = max(self._last_rx, msg.timestamp)
+        stamp = axis.rx_time = msg.timestamp
+        if stamp > self._last_rx:
+            self._last_rx = stamp
 
     def _heartbeat(self, axis: Axis, data: bytes) -> None:
         try:
@@ -466,7 +497,7 @@ class Master:
         """
         if targets is not None and not self.stopping:
             values = targets.tolist() if hasattr(targets, "tolist") else list(targets)
-            if self.config.mode == Mode.CYCLIC_SYNC_TORQUE:
+            if self._torque_mode:
                 for a, x in zip(self._order, values):
                     a.target = _clamp16(x / a.torque_per_mille)
             else:
@@ -478,7 +509,8 @@ class Master:
         if torque_ff is not None and not self.stopping:
             values = torque_ff.tolist() if hasattr(torque_ff, "tolist") else list(torque_ff)
             for a, x in zip(self._order, values):
-                a.torque_offset = _clamp16(x / a.torque_per_mille)
+                r = int(round(x / a.torque_per_mille))              # _clamp16, inline
+                a.torque_offset = -32768 if r < -32768 else (32767 if r > 32767 else r)
         fb = self._exchange()
         self._watch()
         return fb
@@ -494,15 +526,19 @@ class Master:
             for a in self._order:
                 a.controlword = CW_QUICK_STOP if a.state in (State.OPERATION_ENABLED,) else a.controlword
         if send_rpdos:
+            # what self.send does per frame, in one loop
             stamp = self._last_rx if not cfg.realtime else None
             pack = self._rx_struct.pack
-            mode = cfg.mode
-            for a in self._order:
-                if mode == Mode.CYCLIC_SYNC_TORQUE:
+            tx, tap = self._tx.send, self.tap
+            torque_mode = self._torque_mode
+            for a, cob in self._rpdo_of:
+                if torque_mode:
                     data = pack(a.controlword, a.target)
                 else:
                     data = pack(a.controlword, a.target, a.torque_offset)
-                self.send(self._rpdo_cob[a.node], data, stamp)
+                msg = tx(cob, data, time.time() if stamp is None else stamp)
+                if tap is not None:
+                    tap(msg, False)
         for a in self._order:
             a.seen = False
         self.cycles += 1
@@ -569,12 +605,13 @@ class Master:
             # the plant is in this process: one pump answers the SYNC; then take everything it sent
             self.pump()
             self._drain()
-        while not all(a.seen or a.lost for a in order):
+        missing = [a.node for a in order if not a.seen and not a.lost]
+        while missing:
             left = deadline_wall - time.monotonic()
             if left <= 0:
                 break
             self._receive(min(left, 0.05))
-        missing = [a.node for a in order if not a.seen and not a.lost]
+            missing = [a.node for a in order if not a.seen and not a.lost]
         if cfg.realtime:
             self._missed(len(missing))
         elif missing:
@@ -608,7 +645,7 @@ class Master:
             if now - a.last_heartbeat > timeout:
                 self.request_stop(f"node {a.node} heartbeat lost (none for {(now - a.last_heartbeat) * 1e3:.0f} ms)")
                 a.last_heartbeat = now            # report once per silence
-            if a.state in (State.FAULT, State.FAULT_REACTION_ACTIVE) and not self.stopping:
+            if a.state in _FAULT_STATES and not self.stopping:
                 self.request_stop(f"node {a.node} in {a.state} (statusword 0x{a.statusword:04X})")
 
     # ---- stopping -----------------------------------------------------------------------------------------
