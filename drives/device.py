@@ -244,7 +244,10 @@ class Device:
                     p.count += 1
                     if p.trans_type == 0 or p.count >= p.trans_type:
                         p.count = 0
-                        self._apply_rpdo(p, data)
+                        layout = p.layout                   # _apply_rpdo, inline
+                        self.values.update(zip(layout.keys, layout.unpack_values(data)))
+                        if self.on_rpdo is not None:
+                            self.on_rpdo(p.number)
                     else:
                         p.latched = data
                         self._latched.append(p)

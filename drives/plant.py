@@ -171,7 +171,7 @@ class Plant:
 
     def _transmit(self, cob_id: int, data: bytes) -> None:
         stamp = self._stamp if self.synced and self.clock_mode == "sync" else time.time()
-        self.router.send(cob_id, data, stamp)
+        self.router.sender.send(cob_id, data, stamp)
 
     # ---- the cycle ----------------------------------------------------------------------------------------
     def _on_sync(self, counter, timestamp) -> None:

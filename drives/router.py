@@ -20,9 +20,9 @@ class Router:
         self.bus = bus
         self.on_sync = on_sync
         self.devices: list = []
-        self._tx = FrameSender(bus)
+        self.sender = FrameSender(bus)        # for a caller that has the frame's timestamp (the plant)
         self._routes: dict[int, object] = {}
-        self._sync_ids: frozenset[int] = frozenset()
+        self._sync_devices: dict[int, tuple] = {}      # SYNC COB-ID -> the devices consuming it, in order
 
     def add(self, device) -> None:
         if any(d.node_id == device.node_id for d in self.devices):
@@ -37,7 +37,10 @@ class Router:
             for cob in d.rx_cob_ids():
                 routes[cob] = routes.get(cob, ()) + (d,)     # an RPDO may have several consumers
         self._routes = routes
-        self._sync_ids = frozenset(d.sync_cob_id for d in self.devices)
+        sync: dict[int, tuple] = {}
+        for d in self.devices:
+            sync[d.sync_cob_id] = sync.get(d.sync_cob_id, ()) + (d,)
+        self._sync_devices = sync
 
     def dispatch(self, msg: can.Message) -> bool:
         if msg.is_remote_frame or msg.is_error_frame or msg.is_extended_id:
@@ -49,12 +52,12 @@ class Router:
                 return devs[0].handle(cob, msg.data)
             data = msg.data
             return any([d.handle(cob, data) for d in devs])
-        if cob in self._sync_ids:
+        sync_devices = self._sync_devices.get(cob)
+        if sync_devices is not None:
             data = msg.data
             counter = data[0] if len(data) else None
-            for d in self.devices:
-                if d.sync_cob_id == cob:
-                    d.sync_received(counter)
+            for d in sync_devices:
+                d.sync_received(counter)
             if self.on_sync is not None:
                 self.on_sync(counter, msg.timestamp)
             return True
@@ -70,16 +73,26 @@ class Router:
         frame); returns the number of frames received."""
         recv = self.bus.recv
         msg = recv(timeout)
-        n = 0
-        while msg is not None:
+        if msg is None:
+            return 0
+        dispatch = self.dispatch
+        dispatch(msg)
+        n = 1
+        take = getattr(self.bus, "take_all", None)      # the in-process virtual bus: what is queued at once
+        if take is not None:
+            while batch := take():
+                for msg in batch:
+                    dispatch(msg)
+                n += len(batch)
+            return n
+        while (msg := recv(0)) is not None:
             n += 1
-            self.dispatch(msg)
-            msg = recv(0)
+            dispatch(msg)
         return n
 
     def send(self, cob_id: int, data: bytes, timestamp: float | None = None) -> None:
         """What devices transmit through; ``timestamp`` (virtual bus) is the simulated time of the frame."""
-        self._tx.send(cob_id, data, time.time() if timestamp is None else timestamp)
+        self.sender.send(cob_id, data, time.time() if timestamp is None else timestamp)
 
 
 class RouterThread:

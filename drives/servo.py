@@ -246,9 +246,66 @@ class ServoDrive:
         mode = v[(0x6060, 0)]
         if mode != self._mode:
             self._change_mode(mode)
+        psm = self.psm
+        if self._mode is CSP and psm.state is OPERATION_ENABLED and psm.stop is None:
+            self._follow_csp(v, out)
+            return
         self._command(cw)
         self._note_command()
         self._publish(now)
+
+    def _follow_csp(self, v: dict, out: list) -> None:
+        """The cycle of an axis following CSP (OPERATION ENABLED, no stop): what _command, _note_command and
+        _publish do in that state, in one call (it is almost every cycle of a run)."""
+        inp = self.fmu.inputs
+        k, base = self._k_motor, self._torque_base
+        limit = v[(0x6072, 0)] * 1e-3 * base
+        inp[IN_TORQUE_LIMIT_POSITIVE] = limit
+        inp[IN_TORQUE_LIMIT_NEGATIVE] = limit
+        inp[IN_BRAKE] = 0.0
+        # _clamp_limits, inline
+        shift = self._shift
+        motor = (v[(0x607A, 0)] - shift) / k
+        lo, hi = v[(0x607D, 1)], v[(0x607D, 2)]
+        if lo >= hi:
+            self._limited = False
+            target = motor
+        else:
+            lo_m, hi_m = (lo - shift) / k, (hi - shift) / k
+            self._limited = not lo_m <= motor <= hi_m
+            target = lo_m if lo_m > motor else motor
+            target = hi_m if hi_m < target else target
+        self._csp_prev = target
+        inp[IN_MODE] = FMU_POSITION
+        inp[IN_TARGET_POSITION] = target
+        inp[IN_VELOCITY_OFFSET] = v[(0x60B1, 0)] / k
+        inp[IN_TORQUE_OFFSET] = v[(0x60B2, 0)] * 1e-3 * base
+        # _note_command: a position demand
+        start = self._cmd_position
+        self._cmd_velocity = (target - (out[OUT_POSITION_ACTUAL] if start is None else start)) / self.cycle
+        self._cmd_position = target
+        # _publish and _statusword
+        live = self._live if self.dev.pdo_generation == self._live_stamp else self._live_keys()
+        for key in live:
+            index = key[0]
+            if index == 0x6064:
+                v[key] = round(out[OUT_POSITION_ACTUAL] * k) + shift
+            elif index == 0x6077:
+                r = round(out[OUT_TORQUE_ACTUAL] * self._per_mille)
+                v[key] = r if -32768 <= r <= 32767 else (32767 if r > 0 else -32768)
+            else:
+                v[key] = self._actual(key)
+        if self._bits_state is not OPERATION_ENABLED:
+            self._bits_state = OPERATION_ENABLED
+            self._bits = self.psm.statusword_bits() | SW_REMOTE
+        sw = self._bits | SW_OMS12                                # drive follows the command value
+        if out[OUT_TORQUE_SATURATED] > 0.5 or self._limited:
+            sw |= SW_INTERNAL_LIMIT
+        if self.fault_code:
+            sw |= SW_WARNING
+        if out[OUT_FOLLOWING_ERROR_FAULT] > 0.5:
+            sw |= SW_OMS13
+        v[(0x6041, 0)] = sw
 
     # ---- commands ---------------------------------------------------------------------------------------
     def _controlword(self, cw: int) -> None:

@@ -120,12 +120,13 @@ class LeanVirtualBus(VirtualBus):
         return super().recv(timeout)
 
     def take_all(self) -> list[Message]:
-        """Every frame already received, in order, without waiting (as ``recv(0)`` until None would give,
-        one call instead of one per frame); only for a bus without filters."""
-        if not self._open:
-            self._check_if_open()
-        if self._filters:
-            raise CanOperationError("take_all() is for a bus without receive filters")
+        """Every frame already received, in order, without waiting: what ``recv(0)`` until None gives (its
+        filters applied), in one call instead of one per frame."""
+        if self._filters or not self._open:
+            out = []
+            while (msg := self.recv(0)) is not None:
+                out.append(msg)
+            return out
         q = self.queue.queue
         out = []
         pop = q.popleft

@@ -1,7 +1,7 @@
 """The CANopen master: boot-up, configuration by SDO, NMT, SYNC, CiA-402 enabling, cyclic streaming, watchdogs.
 
 One bus instance, no threads. The master owns its receive path: every frame it sends or receives passes its
-``tap`` (the recorder) and is dispatched here — SDO responses to the SDO clients, TPDOs to the axes, heartbeats to
+``tap`` (the recorder; ``tap_many`` takes a list of received frames in one call, where given) and is dispatched here — SDO responses to the SDO clients, TPDOs to the axes, heartbeats to
 the heartbeat watch, EMCYs to the fault handling.
 
 Two ways of pacing the cycle (DESIGN.md §2):
@@ -100,7 +100,7 @@ class Axis:
     emcy: list = field(default_factory=list)
 
 
-@dataclass
+@dataclass(slots=True)
 class Feedback:
     """One cycle's feedback, link side, in the order of ``MasterConfig.nodes``."""
     t: float
@@ -126,7 +126,7 @@ class Master:
     """A CANopen master on one bus. Use as a context manager, or call ``close()``."""
 
     def __init__(self, bus, config: MasterConfig | None = None, *, od=None, robot=None, pump=None, tap=None,
-                 log=None):
+                 tap_many=None, log=None):
         self.config = config or MasterConfig()
         self._owns_bus = not hasattr(bus, "send")
         try:
@@ -139,6 +139,7 @@ class Master:
         self.robot = robot
         self.pump = pump
         self.tap = tap
+        self.tap_many = tap_many if tap is not None else None    # tap_many(msgs, rx): tap of each, in order
         self.log = log or (lambda text: None)
         self.axes = {n: Axis(n) for n in self.config.nodes}
         self._order = [self.axes[n] for n in self.config.nodes]
@@ -217,13 +218,20 @@ class Master:
             while (msg := recv(0.0)) is not None:
                 received(msg)
             return
-        tap = self.tap
+        tap, tap_many = self.tap, self.tap_many
         restamp = self.cyclic and not self.config.realtime
         tpdo_axis = self._tpdo_cob.get
         tpdo, dispatch = self._tpdo, self._dispatch
         while batch := take():
+            if tap_many is not None:
+                # nothing dispatched sends a frame, so the batch is recorded first, then handled
+                if restamp:
+                    for msg in batch:
+                        if msg.timestamp > WALL_CLOCK:
+                            msg.timestamp = self.t
+                tap_many(batch, True)
             for msg in batch:
-                if tap is not None:
+                if tap is not None and tap_many is None:
                     if restamp and msg.timestamp > WALL_CLOCK:
                         msg.timestamp = self.t
                     tap(msg, True)
@@ -558,14 +566,14 @@ class Master:
         self.stats.cycles += 1
         self.stats.late_frames += late
         order = self._order
-        pos, vel, torque = [], [], []
-        for a in order:
-            q = a.position / a.increments_per_rad
-            a.velocity = (q - a.q_prev) / T if a.q_prev is not None else 0.0
+        pos = [a.position / a.increments_per_rad for a in order]
+        vel = []
+        for a, q in zip(order, pos):
+            prev = a.q_prev
+            a.velocity = v = (q - prev) / T if prev is not None else 0.0
             a.q_prev = q
-            pos.append(q)
-            vel.append(a.velocity)
-            torque.append(a.torque * a.torque_per_mille)
+            vel.append(v)
+        torque = [a.torque * a.torque_per_mille for a in order]
         self.stats.cycle_compute.append(compute + (time.perf_counter() - t_collect))
         return Feedback(self.t, np.array(pos), np.array(vel), np.array(torque), [a.statusword for a in order],
                         [a.state for a in order], late)

@@ -242,8 +242,10 @@ class Rig:
                                mode=Mode.CYCLIC_SYNC_POSITION, peripherals=peripherals,
                                bitrate=self.spec.bitrate or 1_000_000)
             pump = self.plant.pump if self.plant is not None and not self.plant.threaded else None
-            tap = self.recorder.can_frame if self.recorder is not None else None
-            self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, tap=tap, log=self._event)
+            rec = self.recorder
+            self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, log=self._event,
+                                 tap=rec.can_frame if rec is not None else None,
+                                 tap_many=rec.can_frames if rec is not None else None)
             master = self.master
             decoder = None
             if self.seam is not None:

@@ -70,7 +70,7 @@ class CanLog:
         self._last_ts = None
         self._last_us = -(1 << 62)
         self._prefix = ""
-        self._ids: dict[int, str] = {}
+        self._ids: dict[int, tuple] = {}
         self._flushed_t = -math.inf
         self.frames = 0
         self.clamped = 0            # frames whose timestamp went backwards and was held
@@ -81,32 +81,64 @@ class CanLog:
     def frame(self, msg: can.Message, rx: bool) -> None:
         ts = msg.timestamp
         if ts != self._last_ts:
-            if ts is not None and ts > WALL_CLOCK:
-                us = round(ts * 1e6)
-                self._last_wall = max(self._last_wall, ts)
-            else:
-                us = round((ts or 0.0) * 1e6) + (self.epoch_us if self.epoch_us is not None else self.fix_epoch())
-            if us < self._last_us:
-                us = self._last_us
-                self.clamped += 1
-            self._last_us = us
-            self._last_ts = ts
-            self._prefix = f"({us // 1000000}.{us % 1000000:06d}) {self.channel} "
+            self._stamp(ts)
         self.frames += 1
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
             self._lines.append(self._prefix + self._special(msg, rx))
             return
-        key = msg.arbitration_id | (1 << 31 if msg.is_extended_id else 0)
-        entry = self._ids.get(key)
-        if entry is None:
-            ext = bool(msg.is_extended_id)
-            entry = self._ids[key] = (f"{msg.arbitration_id:08X}#" if ext else f"{msg.arbitration_id:03X}#",
-                                      _BITS[ext], _BITS_WORST[ext])
+        entry = self._ids.get(msg.arbitration_id | (1 << 31 if msg.is_extended_id else 0)) or self._id_entry(msg)
         n = msg.dlc
         self.cycle_frames += 1
         self.cycle_bits += entry[1][n]
         self.cycle_bits_worst += entry[2][n]
         self._lines.append(self._prefix + entry[0] + msg.data.hex().upper() + (" R\n" if rx else " T\n"))
+
+    def frames_of(self, msgs, rx: bool) -> None:
+        """``frame(msg, rx)`` for each of a list of frames in order, in one call (a master's received batch)."""
+        lines, ids = self._lines, self._ids
+        end = " R\n" if rx else " T\n"
+        prefix, last_ts = self._prefix, self._last_ts
+        n_classic = bits = worst = 0
+        for msg in msgs:
+            ts = msg.timestamp
+            if ts != last_ts:
+                self._stamp(ts)
+                prefix, last_ts = self._prefix, ts
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
+                lines.append(prefix + self._special(msg, rx))
+                continue
+            entry = ids.get(msg.arbitration_id | (1 << 31 if msg.is_extended_id else 0)) or self._id_entry(msg)
+            n = msg.dlc
+            n_classic += 1
+            bits += entry[1][n]
+            worst += entry[2][n]
+            lines.append(prefix + entry[0] + msg.data.hex().upper() + end)
+        self.frames += len(msgs)
+        self.cycle_frames += n_classic
+        self.cycle_bits += bits
+        self.cycle_bits_worst += worst
+
+    def _stamp(self, ts) -> None:
+        """A new timestamp: the "(time) channel " prefix of its lines."""
+        if ts is not None and ts > WALL_CLOCK:
+            us = round(ts * 1e6)
+            self._last_wall = max(self._last_wall, ts)
+        else:
+            us = round((ts or 0.0) * 1e6) + (self.epoch_us if self.epoch_us is not None else self.fix_epoch())
+        if us < self._last_us:
+            us = self._last_us
+            self.clamped += 1
+        self._last_us = us
+        self._last_ts = ts
+        self._prefix = f"({us // 1000000}.{us % 1000000:06d}) {self.channel} "
+
+    def _id_entry(self, msg: can.Message) -> tuple:
+        """The "ID#" text and the frame's bits by data length, made once per identifier."""
+        ext = bool(msg.is_extended_id)
+        key = msg.arbitration_id | (1 << 31 if ext else 0)
+        entry = self._ids[key] = (f"{msg.arbitration_id:08X}#" if ext else f"{msg.arbitration_id:03X}#",
+                                  _BITS[ext], _BITS_WORST[ext])
+        return entry
 
     def fix_epoch(self) -> int:
         """The epoch (µs) added to run-clock stamps, fixed now if it is not yet."""

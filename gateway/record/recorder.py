@@ -126,6 +126,7 @@ class RunRecorder:
                              epoch_us=None if epoch is None else int(round(float(epoch) * 1e6)),
                              flush_seconds=flush_seconds)
         self.can_frame = self.canlog.frame
+        self.can_frames = self.canlog.frames_of
         self.compression = compression
         self._files: list[Path] = []
         self._mcap: McapWriter | None = None
@@ -236,6 +237,12 @@ class RunRecorder:
 
         (Replaced per instance by the CAN log's own ``frame``: the tap is one call per frame.)"""
         self.canlog.frame(msg, rx)
+
+    def can_frames(self, msgs, rx: bool) -> None:
+        """``can_frame`` of each of a list of frames, in order (the master's tap_many).
+
+        (Replaced per instance by the CAN log's ``frames_of``.)"""
+        self.canlog.frames_of(msgs, rx)
 
     def boot_done(self) -> None:
         """Call once after boot-up (NMT, SDO configuration) and before the first SYNC: the frames so far are
