@@ -310,6 +310,8 @@ class Rig:
         if self.plant is not None:
             q0 = self.plant.q
         rec = self.recorder
+        if rec is not None:
+            from gateway.record import CycleSample
         runner.start(q0)
         if rec is not None and self.seam is not None and self.seam.track.truth is not None:
             rec.seam_truth(self.seam.track.truth.world)
@@ -345,7 +347,7 @@ class Rig:
                 # against the state it is due at, so following errors are the drives', not the cycle's delay
                 if due is None:          # the first cycle starts at rest where the command is
                     due = (cmd, tau_ff)
-                rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1]))
+                rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1], CycleSample))
                 due = (cmd, tau_ff)
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
                     rec.move(runner.moves[moves_seen])
@@ -385,8 +387,7 @@ class Rig:
         return out
 
 
-def _sample(fb, cmd, q_act, kin, plant, master, tau_ff):
-    from gateway.record import CycleSample
+def _sample(fb, cmd, q_act, kin, plant, master, tau_ff, CycleSample):
     return CycleSample(
         t=fb.t, q_cmd=cmd.q, q_act=q_act, qd_act=plant.qd if plant is not None else fb.velocity,
         tau_act=fb.torque, statusword=fb.statusword, mode=_CSP_MODES[:len(fb.statusword)],

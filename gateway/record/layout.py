@@ -51,13 +51,23 @@ def seam_frame_layout(frame_id: str) -> CdrLayout:
             .value("quality", "<f4").value("valid", "u1").value("joint_type", "u1").value("gap", "<f4"))
 
 
+def _state_table() -> np.ndarray:
+    """DriveStatus.STATE_* of every value of the statusword's low 7 bits (all the state masks look at)."""
+    low = np.arange(128)
+    out = np.full(128, STATE_UNKNOWN, dtype=np.uint8)
+    for code, (_, mask, value) in enumerate(STATES):
+        out[(low & mask) == value] = code
+    return out
+
+
+_STATE_OF_LOW_BITS = _state_table()
+assert all(mask < 128 for _, mask, _ in STATES)
+
+
 def cia402_state(statusword: np.ndarray) -> np.ndarray:
     """DriveStatus.STATE_* of statuswords (any shape)."""
     sw = np.asarray(statusword, dtype=np.int64)
-    out = np.full(sw.shape, STATE_UNKNOWN, dtype=np.uint8)
-    for code, (_, mask, value) in enumerate(STATES):
-        out[(sw & mask) == value] = code
-    return out
+    return _STATE_OF_LOW_BITS[sw & 0x7F]
 
 
 class _Block:
@@ -144,10 +154,12 @@ class CycleLayout:
             rows["/joint_command.velocity"] = c.qd_cmd[s]
         if self.has_tau_cmd:
             rows["/joint_command.effort"] = c.tau_cmd[s]
+        n = i1 - i0
+        quat = quaternions(np.concatenate((c.R_act[s], c.R_cmd[s])))     # both in one go: row by row the same
         rows["/tcp/actual.position"] = c.p_act[s]
-        rows["/tcp/actual.orientation"] = quaternions(c.R_act[s])
+        rows["/tcp/actual.orientation"] = quat[:n]
         rows["/tcp/command.position"] = c.p_cmd[s]
-        rows["/tcp/command.orientation"] = quaternions(c.R_cmd[s])
+        rows["/tcp/command.orientation"] = quat[n:]
         rows["/seam/correction.vector"] = c.correction[s]
         rows["/drives/status.node_id"] = self.nodes
         rows["/drives/status.statusword"] = c.statusword[s]

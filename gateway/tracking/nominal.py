@@ -46,14 +46,11 @@ class _Run:
 
     def __init__(self, t, d, p, quat):
         self.t, self.d, self.p, self.quat = t, d, p, quat
-
-    @property
-    def d0(self) -> float:
-        return float(self.d[0])
-
-    @property
-    def d1(self) -> float:
-        return float(self.d[-1])
+        self.d0, self.d1 = float(d[0]), float(d[-1])
+        # per sample segment, for project(): its vector, squared length, and the divisor that length gives
+        self.ab = p[1:] - p[:-1]
+        self.L2 = np.einsum("ij,ij->i", self.ab, self.ab)
+        self.L2_div = np.where(self.L2 > 0, self.L2, 1.0)
 
 
 class NominalPath:
@@ -226,16 +223,17 @@ class NominalPath:
         for r in self._runs:
             if r.d1 < lo_d or r.d0 > hi_d:
                 continue
-            lo = max(int(np.searchsorted(r.d, lo_d, side="right")) - 1, 0)
-            hi = min(int(np.searchsorted(r.d, hi_d, side="left")) + 1, len(r.d))
+            lo = max(int(r.d.searchsorted(lo_d, "right")) - 1, 0)
+            hi = min(int(r.d.searchsorted(hi_d, "left")) + 1, len(r.d))
             if hi - lo < 2:
                 continue
             a, b = r.p[lo:hi - 1], r.p[lo + 1:hi]
-            ab = b - a
-            L2 = np.einsum("ij,ij->i", ab, ab)
-            f = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+            ab, L2 = r.ab[lo:hi - 1], r.L2[lo:hi - 1]        # b - a and |b - a|², made with the run
+            f = np.einsum("ij,ij->i", p - a, ab) / r.L2_div[lo:hi - 1]
+            np.minimum(np.maximum(f, 0.0, out=f), 1.0, out=f)          # np.clip(f, 0, 1)
             x = a + f[:, None] * ab
-            dist2 = np.einsum("ij,ij->i", p - x, p - x)
+            px = p - x
+            dist2 = np.einsum("ij,ij->i", px, px)
             k = int(np.argmin(dist2))
             if dist2[k] < best[0]:
                 i = lo + k

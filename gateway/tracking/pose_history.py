@@ -45,20 +45,26 @@ class PoseHistory:
         n = len(self)
         if n == 0:
             return None
-        start = 0 if self._n <= self.capacity else self._n % self.capacity
-        order = (start + np.arange(n)) % self.capacity
-        times = self._t[order]
-        if t < times[0] or n == 1 and t != times[0]:
+        cap = self.capacity
+        times = self._t
+        start = 0 if self._n <= cap else self._n % cap      # the oldest sample; the ring runs on from there
+        last = (self._n - 1) % cap
+        if t < times[start] or n == 1 and t != times[start]:
             return None
-        if t >= times[-1]:
-            gap = times[-1] - times[-2] if n > 1 else 0.0
-            if t - times[-1] > gap + 1e-12:
+        if t >= times[last]:
+            gap = times[last] - times[(self._n - 2) % cap] if n > 1 else 0.0
+            if t - times[last] > gap + 1e-12:
                 return None
-            k = order[-1]
-            return robots.Pose._trusted(self._p[k].copy(), self._R[k].copy()), float(self._v[k])
-        i = int(np.searchsorted(times, t, side="right")) - 1
-        a, b = order[i], order[i + 1]
-        f = (t - times[i]) / (times[i + 1] - times[i])
+            return robots.Pose._trusted(self._p[last].copy(), self._R[last].copy()), float(self._v[last])
+        # the last sample at or before t, searched in the ring's two runs (older part first) as they lie
+        if start == 0:
+            a = int(times[:n].searchsorted(t, "right")) - 1
+        elif t < times[0]:
+            a = start + int(times[start:cap].searchsorted(t, "right")) - 1
+        else:
+            a = int(times[:start].searchsorted(t, "right")) - 1
+        b = (a + 1) % cap
+        f = (t - times[a]) / (times[b] - times[a])
         p = self._p[a] + f * (self._p[b] - self._p[a])
         w = pin.log3(self._R[a].T @ self._R[b])
         value = float(self._v[a] + f * (self._v[b] - self._v[a]))

@@ -80,6 +80,7 @@ class SeamQueue:
         self._d = np.empty(0)
         self._v = np.empty((0, 3))
         self._r = np.empty(0)          # distance from the running median; nan until its neighbours are all in
+        self._rp = np.empty(0)         # the same at the ends of the data (a partial neighbourhood); nan: not known
         self._cap = 0
         self._n = 0
         self.added = 0
@@ -99,63 +100,78 @@ class SeamQueue:
     def add(self, d: float, offset) -> None:
         if self._n == self._cap:
             cap = max(256, 2 * self._cap)
-            nd, nv, nr = np.empty(cap), np.empty((cap, 3)), np.full(cap, np.nan)
-            nd[:self._n], nv[:self._n], nr[:self._n] = self._d[:self._n], self._v[:self._n], self._r[:self._n]
-            self._d, self._v, self._r, self._cap = nd, nv, nr, cap
+            nd, nv, nr, nrp = np.empty(cap), np.empty((cap, 3)), np.full(cap, np.nan), np.full(cap, np.nan)
+            n = self._n
+            nd[:n], nv[:n], nr[:n], nrp[:n] = self._d[:n], self._v[:n], self._r[:n], self._rp[:n]
+            self._d, self._v, self._r, self._rp, self._cap = nd, nv, nr, nrp, cap
         n = self._n
         h = self.options.median_width // 2
         if n == 0 or d >= self._d[n - 1]:
             i = n
         else:                                    # a frame seen slightly behind the last: keep the order
-            i = int(np.searchsorted(self._d[:n], d, side="right"))
-            for a in (self._d, self._v, self._r):
+            i = int(self._d[:n].searchsorted(d, "right"))
+            for a in (self._d, self._v, self._r, self._rp):
                 a[i + 1:n + 1] = a[i:n].copy()
         self._d[i], self._v[i], self._r[i] = d, offset, np.nan
         self._r[max(i - h, 0):i + h + 1] = np.nan      # their running medians change
+        self._rp[max(i - h, 0):i + h + 1] = np.nan
         self._n += 1
         self.added += 1
 
     def prune(self, before: float) -> None:
         """Drop entries with d < before."""
-        k = int(np.searchsorted(self._d[:self._n], before, side="left"))
+        k = int(self._d[:self._n].searchsorted(before, "left"))
         if k:
-            for a in (self._d, self._v, self._r):
+            for a in (self._d, self._v, self._r, self._rp):
                 a[:self._n - k] = a[k:self._n].copy()
             self._n -= k
+            self._rp[:self.options.median_width // 2] = np.nan    # the new first entries: fewer neighbours
 
     # ---- filtering ----------------------------------------------------------------------------------------
     def _residuals(self, i0: int, i1: int) -> np.ndarray:
         """Distances of entries i0..i1-1 from the median of their ``median_width`` neighbours. Kept once
         the neighbourhood is complete (entries at the torch never change); at the ends of the data the
-        neighbourhood is what there is, computed afresh each time."""
+        neighbourhood is what there is, kept until an entry comes or goes within it."""
         n, h = self._n, self.options.median_width // 2
         out = self._r[i0:i1].copy()
-        todo = np.flatnonzero(np.isnan(out)) + i0
+        todo = (np.isnan(out)).nonzero()[0]
         if not len(todo):
             return out
+        todo += i0
         v = self._v
         full = todo[(todo >= h) & (todo + h < n)]
         if len(full):
-            lo, hi = int(full[0]), int(full[-1]) + 1
-            med = np.median(sliding_window_view(v[lo - h:hi + h], 2 * h + 1, axis=0), axis=-1)
-            dist = np.linalg.norm(v[full] - med[full - lo], axis=1)
+            if len(full) <= 2 and not np.isnan(v[int(full[0]) - h:int(full[-1]) + h + 1]).any():
+                # usually the one entry that came into a window: the median of its 2h+1 neighbours is their
+                # middle value, the same as np.median's (an odd count), sorted in Python at a tenth of the cost
+                med = np.array([[sorted(col)[h] for col in v[i - h:i + h + 1].T.tolist()] for i in full.tolist()])
+                dist = np.linalg.norm(v[full] - med, axis=1)
+            else:
+                lo, hi = int(full[0]), int(full[-1]) + 1
+                med = np.median(sliding_window_view(v[lo - h:hi + h], 2 * h + 1, axis=0), axis=-1)
+                dist = np.linalg.norm(v[full] - med[full - lo], axis=1)
             self._r[full] = dist
             out[full - i0] = dist
-        for i in todo[(todo < h) | (todo + h >= n)]:
-            a, b = max(i - h, 0), min(i + h + 1, n)
-            out[i - i0] = float(np.linalg.norm(v[i] - np.median(v[a:b], axis=0)))
+        rp = self._rp
+        for i in todo[(todo < h) | (todo + h >= n)].tolist():
+            r = rp[i]
+            if r != r:                             # nan: not known for this neighbourhood
+                a, b = max(i - h, 0), min(i + h + 1, n)
+                r = rp[i] = float(np.linalg.norm(v[i] - np.median(v[a:b], axis=0)))
+            out[i - i0] = r
         return out
 
     def inliers(self, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
         """(d, offsets) of the entries in [lo, hi] that are not spatter."""
-        d, v = self.d, self.values
-        i0 = int(np.searchsorted(d, lo, side="left"))
-        i1 = int(np.searchsorted(d, hi, side="right"))
+        n = self._n
+        d, v = self._d[:n], self._v[:n]
+        i0 = int(d.searchsorted(lo, "left"))
+        i1 = int(d.searchsorted(hi, "right"))
         if i1 <= i0:
             return d[i0:i0], v[i0:i0]
         r = self._residuals(i0, i1)
         o = self.options
-        keep = r <= min(max(o.spatter_k * float(np.median(r)), o.spatter_min), o.spatter_max)
+        keep = r <= min(max(o.spatter_k * _median(r), o.spatter_min), o.spatter_max)
         return d[i0:i1][keep], v[i0:i1][keep]
 
     def estimate(self, at: float) -> Estimate:
@@ -178,7 +194,8 @@ class SeamQueue:
         o = self.options
         half = o.window / 2
         d, v = self.inliers(at - half, at + half)
-        left, right = int(np.count_nonzero(d <= at)), int(np.count_nonzero(d > at))
+        left = int(d.searchsorted(at, "right"))         # d is sorted: how many are <= at
+        right = len(d) - left
         if left >= o.min_points and right >= o.min_points:
             off, slope = _line(d, v, at, half)
             return Estimate(FIT, off, slope, float(d[left - 1]), float(d[left]))
@@ -224,6 +241,19 @@ class SeamQueue:
         if len(d) < 2 or np.ptp(d) <= 0:
             return (v[-1] if before else v[0]).copy(), np.zeros(3)
         return _line(d, v, edge, w * (1.0 + 1e-9))
+
+
+def _median(r: np.ndarray) -> float:
+    """float(np.median(r)) of a 1-D array, by sorting in Python where it has no nan (a window's hundred
+    residuals: np.median's own overhead is most of its cost); the same value, np.median's mean of the two
+    middle values included."""
+    if np.isnan(r).any():
+        return float(np.median(r))
+    x = sorted(r.tolist())
+    n = len(x)
+    if n % 2:
+        return x[n // 2]
+    return (x[n // 2 - 1] + x[n // 2]) / 2.0
 
 
 def _line(d: np.ndarray, v: np.ndarray, at: float, half: float) -> tuple[np.ndarray, np.ndarray]:

@@ -112,7 +112,7 @@ class SeamTracker:
         self.stats = TrackerStats()
         self.keep_trace = keep_trace
         self.trace: list[TraceRow] = []       # every cycle's row, if keep_trace (tests, plots of short runs)
-        self.last: TraceRow | None = None
+        self._last: tuple | None = None       # the fields of ``last`` (made into a TraceRow when asked)
         self.stop_reason: str | None = None
         self._d_last = math.nan
         self._d_prev = math.nan
@@ -186,7 +186,7 @@ class SeamTracker:
             end = span[0] if d < span[0] else span[1]
             inside = end + (1e-4 if d < span[0] else -1e-4)
             t = self.nominal.point(end) - self.nominal.point(inside)
-            t /= np.linalg.norm(t)
+            t /= math.sqrt(t.dot(t))                             # np.linalg.norm(t), without its checks
             return self.nominal.point(end) + t * abs(d - end)
         return self.nominal.point(d)
 
@@ -225,10 +225,21 @@ class SeamTracker:
                 target, ff = est.offset, est.slope * speed
         if kind != "idle":
             c, v = self._bounded(target, ff)
-        self.last = TraceRow(self._t_last + self.cycle, d_next, kind, c, v)
+        row = (self._t_last + self.cycle, d_next, kind, c, v)
         if self.keep_trace:
-            self.trace.append(self.last)
+            row = TraceRow(*row)
+            self.trace.append(row)
+        self._last = row
         return c, v
+
+    @property
+    def last(self) -> TraceRow | None:
+        """The row of the last correction (None before the first)."""
+        row = self._last
+        if row is None or isinstance(row, TraceRow):
+            return row
+        self._last = row = TraceRow(*row)
+        return row
 
     def _run_in_target(self, d: float) -> float | None:
         """During the run-in (the runner applies corrections, the arc is not on yet): the start of the
@@ -243,11 +254,12 @@ class SeamTracker:
         the seam's (bounded the same way), never the catch-up step: a step turned into a velocity would
         become an acceleration spike in the drives' feed-forward."""
         lim = self.config.max_rate
-        nf = float(np.linalg.norm(ff))
+        # |x| as np.linalg.norm computes it for a vector (sqrt of x·x), without its per-call checks
+        nf = math.sqrt(ff.dot(ff))
         if nf > lim:
             ff = ff * (lim / nf)
         step = target - self._c
-        n = float(np.linalg.norm(step))
+        n = math.sqrt(step.dot(step))
         if n > lim * self.cycle:
             if self._tracked:
                 self.stats.rate_limited += 1
