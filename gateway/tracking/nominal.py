@@ -146,13 +146,13 @@ class NominalPath:
         return self._runs[0].d0, self._runs[-1].d1
 
     def _run(self, d: float) -> _Run:
-        k = int(np.searchsorted(self._starts, d, side="right")) - 1
+        k = int(self._starts.searchsorted(d, "right")) - 1
         return self._runs[max(k, 0)]
 
     def point(self, d: float) -> np.ndarray:
         """TCP position (m) at path distance d (held at the ends of the Cartesian motion)."""
         r = self._run(d)
-        return np.array([np.interp(d, r.d, r.p[:, i]) for i in range(3)])
+        return np.array(_interp_rows(float(d), r.d, r.p))
 
     def points(self, d) -> np.ndarray:
         """Positions (N×3) at many distances."""
@@ -286,6 +286,35 @@ class NominalPath:
             s[k] = self.project(frame.p, near=d + ahead, span=(interval.d0, interval.d1)) - origin
         s = np.maximum.accumulate(s)
         return SensorPath(t, pos, quat, s, frame_id)
+
+
+def _interp_rows(x: float, xp: np.ndarray, fp: np.ndarray) -> list[float]:
+    """[np.interp(x, xp, fp[:, i]) for each column i] for one x, as numpy's own loop computes it (the held
+    ends, a sample hit exactly, slope·(x − x_j) + f_j between, the other end when that is nan), without
+    three calls through its wrapper."""
+    n = len(xp)
+    if x != x:
+        return [x] * fp.shape[1]
+    j = int(xp.searchsorted(x, "right")) - 1      # xp[j] <= x < xp[j + 1]
+    if j < 0:
+        return fp[0].tolist()
+    if j >= n - 1:                                 # at or past the last sample
+        return fp[n - 1].tolist()
+    x0, x1 = float(xp[j]), float(xp[j + 1])
+    f0, f1 = fp[j].tolist(), fp[j + 1].tolist()
+    if x0 == x:
+        return f0
+    dx = x1 - x0
+    out = []
+    for a, b in zip(f0, f1):
+        slope = (b - a) / dx
+        y = slope * (x - x0) + a
+        if y != y:
+            y = slope * (x - x1) + b
+            if y != y and a == b:
+                y = a
+        out.append(y)
+    return out
 
 
 def _make_run(cur) -> _Run:
