@@ -16,6 +16,7 @@ reason is kept in ``stop_reason`` and the cycle goes on until the axes are at re
 from __future__ import annotations
 
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -280,7 +281,7 @@ class Master:
     def _tpdo(self, axis: Axis, msg: can.Message) -> None:
         try:
             sw, pos, torque = self._tx_struct.unpack(msg.data)
-        except Exception:
+        except struct.error:
             self._event(f"node {axis.node}: TPDO1 of {len(msg.data)} bytes does not match the configured map")
             return
         axis.statusword, axis.position, axis.torque = sw, pos, torque
