@@ -8,6 +8,8 @@ reason (this one runs in the main suite, on any machine: no such link exists any
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 import time
 import uuid
 from pathlib import Path
@@ -15,10 +17,11 @@ from pathlib import Path
 import can
 import pytest
 
-from .conftest import HIL_WAIT, HilProcess, processes_marked
+from .conftest import HIL_WAIT, PEER_WAIT, PROBE_ID, HilProcess, processes_marked
 
 PROGRAM = Path(__file__).parent / "programs" / "short_movl.yaml"
 NODES = range(1, 7)
+PLAYED = 3000
 
 
 @pytest.mark.socketcan
@@ -55,6 +58,48 @@ def test_hil_run_starts_and_stops_its_own_plant_process(vcan0, tmp_path):
     assert bootups >= set(NODES)
     tpdo_nodes = {f.arbitration_id - 0x180 for f in frames if 0x181 <= f.arbitration_id <= 0x1FF}
     assert tpdo_nodes == set(NODES)
+    _canplayer_plays(out / "can.log", frames, vcan0, tmp_path)
+
+
+def _canplayer_plays(log: Path, frames: list[can.Message], vcan0: str, tmp_path: Path) -> None:
+    """can-utils' canplayer reads the run's can.log and puts its frames back on vcan0, as candump sees them:
+    the log is in canplayer's format, not only in python-can's. The log's first PLAYED lines (boot, SDO
+    configuration, NMT and cyclic traffic; this canplayer has no -n), 1 ms apart (-t -g 1); candump with a
+    32 MB socket buffer (-r), since in the VM its writes to the 9p-shared file are slower than that and the
+    default buffer overflows after ~100 frames."""
+    canplayer, candump = shutil.which("canplayer"), shutil.which("candump")
+    assert canplayer and candump, "can-utils is needed (apt-get install can-utils)"
+    channel = log.read_text().split(maxsplit=2)[1]
+    wanted = frames[:PLAYED]
+    head = tmp_path / "head.log"
+    head.write_text("".join(log.read_text().splitlines(keepends=True)[:PLAYED]))
+    seen = tmp_path / "played.log"
+    with open(seen, "w") as sink:
+        dump = subprocess.Popen([candump, "-r", str(32 << 20), "-L", vcan0], stdout=sink, stderr=subprocess.PIPE, text=True)
+        _until_listening(seen, vcan0)
+        played = subprocess.run([canplayer, "-t", "-g", "1", "-I", str(head),
+                                 f"{vcan0}={channel}"], capture_output=True, text=True, timeout=HIL_WAIT)
+        time.sleep(2.0)
+        dump.terminate()
+        dump.wait(timeout=60)
+    assert played.returncode == 0, played.stderr
+    got = [m for m in can.LogReader(seen) if m.arbitration_id != PROBE_ID]
+
+    def content(m: can.Message):
+        return m.arbitration_id, m.is_extended_id, m.is_remote_frame, bytes(m.data)
+    assert [content(m) for m in got] == [content(m) for m in wanted]
+
+
+def _until_listening(seen: Path, vcan0: str) -> None:
+    """candump says nothing when its socket is bound: send probes until one is in its log."""
+    end = time.monotonic() + PEER_WAIT
+    with can.Bus(interface="socketcan", channel=vcan0) as bus:
+        while time.monotonic() < end:
+            bus.send(can.Message(arbitration_id=PROBE_ID, is_extended_id=False))
+            time.sleep(0.5)
+            if f" {PROBE_ID:03X}#" in seen.read_text():
+                return
+    pytest.fail(f"candump logged no probe frame within {PEER_WAIT:g} s", pytrace=False)
 
 
 def test_a_plant_process_that_cannot_open_its_bus_is_refused_with_its_reason(tmp_path):
