@@ -15,6 +15,7 @@ import yaml
 from . import opw as opw_mod
 from .drivetrain import INT32_MAX, SQRT3, DriveTrain, Friction, Motor
 from .errors import RobotError
+from .yaml_text import read_text, where_not_valid
 from .pose import Pose
 
 RPM = 2.0 * math.pi / 60.0
@@ -140,17 +141,11 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 def _load_yaml(path: Path):
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotError(f"{path}: cannot be read ({exc.strerror})") from None
+    text = read_text(path, RobotError)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise RobotError(f"{path}: not valid YAML ({where}{problem})") from None
+        raise RobotError(f"{path}{where_not_valid(exc)}") from None
 
 
 def _load_urdf(path: Path, yaml_path: Path) -> pin.Model:

@@ -134,7 +134,10 @@ def test_copy_of_the_description_loads(copy_dir):
 def test_invalid_yaml(copy_dir):
     p = copy_dir / "weld6.yaml"
     p.write_text(p.read_text().replace("a1: 0.150", "a1: [0.150"))
-    expect_error(p, "weld6.yaml", "not valid YAML", "line")
+    msg = expect_error(p, "weld6.yaml", "not valid YAML")
+    line = next(n for n, text in enumerate(p.read_text().splitlines(), 1) if "a1: [0.150" in text)
+    # the parser gives up further down; it names the line where the unclosed bracket began
+    assert f"started on line {line}" in msg, msg
 
 
 @pytest.mark.parametrize("change, fragments", [
@@ -168,4 +171,4 @@ def test_broken_urdf(copy_dir):
 
 
 def test_missing_file(tmp_path):
-    expect_error(tmp_path / "none.yaml", "none.yaml", "cannot be read")
+    expect_error(tmp_path / "none.yaml", "none.yaml", "cannot read")

@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from robots import Pose
+from robots.yaml_text import compose, read_text
 
 WIRE_LIMIT = 32.767e-3        # m: lateral/height travel as INTEGER16 in µm on the bus
 REFERENCES = ("tcp", "flange")
@@ -73,22 +74,11 @@ class SensorDescription:
     # ---- loading ----------------------------------------------------------------------------------------
     @classmethod
     def from_yaml(cls, path) -> "SensorDescription":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise SensorDescriptionError(f"{path}: cannot read: {err.strerror or err}") from None
-        return cls.from_text(text, str(path))
+        return cls.from_text(read_text(path, SensorDescriptionError), str(path))
 
     @classmethod
     def from_text(cls, text: str, source: str = "<text>") -> "SensorDescription":
-        try:
-            node = yaml.compose(text, Loader=yaml.SafeLoader)
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f":{mark.line + 1}" if mark is not None else ""
-            problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-            raise SensorDescriptionError(f"{source}{where}: not valid YAML: {problem}") from None
+        node = compose(text, source, SensorDescriptionError)
         if node is None:
             raise SensorDescriptionError(f"{source}: empty sensor description")
         return _parse(_Node(node, "", source), source)

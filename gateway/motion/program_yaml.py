@@ -12,6 +12,8 @@ import os
 import numpy as np
 import yaml
 
+from robots.yaml_text import compose
+
 from . import so3
 from .program import (
     SINGULARITY_POLICIES, ArcOff, ArcOn, CartesianLimits, Defaults, Dwell, Limits, MovC, MovJ, MovL,
@@ -116,14 +118,7 @@ def load_program(path) -> Program:
 
 def parse_program(text: str, source: str = "<program>") -> Program:
     """Parse program text; `source` is the name used in messages."""
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.MarkedYAMLError as e:
-        mark = e.problem_mark or e.context_mark
-        line = f"{mark.line + 1}" if mark else "?"
-        raise ProgramError(f"{source}:{line}: not valid YAML: {e.problem or e.context}") from None
-    except yaml.YAMLError as e:
-        raise ProgramError(f"{source}: not valid YAML: {e}") from None
+    root = compose(text, source, ProgramError)
     if root is None:
         raise ProgramError(f"{source}:1: the file is empty")
     rd = _Reader(source)

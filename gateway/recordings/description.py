@@ -37,6 +37,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from robots.yaml_text import compose, read_text
+
 from .errors import SeamDescriptionError
 from .msgtypes import JointType
 from .track import SanityLimits
@@ -131,25 +133,11 @@ class SeamDescription:
 
     @classmethod
     def from_yaml(cls, path: "str | Path") -> "SeamDescription":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise SeamDescriptionError(f"{path}: cannot read: {err.strerror or err}") from None
-        return cls.from_text(text, str(path))
+        return cls.from_text(read_text(path, SeamDescriptionError), str(path))
 
     @classmethod
     def from_text(cls, text: str, source: str = "<text>") -> "SeamDescription":
-        try:
-            node = yaml.compose(text, Loader=yaml.SafeLoader)
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f":{mark.line + 1}" if mark is not None else ""
-            problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-            ctx, ctx_mark = getattr(err, "context", None), getattr(err, "context_mark", None)
-            if ctx and ctx_mark is not None and mark is not None and ctx_mark.line != mark.line:
-                problem += f" ({ctx} started on line {ctx_mark.line + 1})"
-            raise SeamDescriptionError(f"{source}{where}: not valid YAML: {problem}") from None
+        node = compose(text, source, SeamDescriptionError)
         if node is None:
             raise SeamDescriptionError(f"{source}: empty seam description")
         return _parse(_Y(node, "", source), source)
