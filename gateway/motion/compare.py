@@ -57,31 +57,28 @@ def _max_speed(points, cycle) -> float:
 
 
 def _run_path(plan, cycle, replan_at):
-    m = PathMotion(plan.chain, 0.0)
     seg = plan.chain.segments[0]
-    pts, k = [], 0
-    while True:
-        k += 1
-        t = k * cycle
-        if replan_at is not None and abs(t - cycle - replan_at) < 0.5 * cycle:
-            m.set_override(0.5, t - cycle)
-        st = m.sample(t)
-        pts.append(seg.path.point(st.s))
-        if m.finished(t):
-            return np.array(pts), t
+    return _cycles(PathMotion(plan.chain, 0.0), cycle, replan_at, lambda st: seg.path.point(st.s))
 
 
 def _run_phase(p0, R0, p1, R1, v, a, j, cycle, replan_at):
     m = PhaseMotion(p0, R0, p1, R1, v, a, j, 0.0)
+    pts, t = _cycles(m, cycle, replan_at, lambda sample: sample[0])
+    return pts, t, m.checks
+
+
+def _cycles(m, cycle, replan_at, point):
+    """The motion sampled cycle by cycle to its end, halving its speed at replan_at (s, or None): the TCP
+    points (point() of each sample) and the end time."""
     pts, k = [], 0
     while True:
         k += 1
         t = k * cycle
         if replan_at is not None and abs(t - cycle - replan_at) < 0.5 * cycle:
             m.set_override(0.5, t - cycle)
-        pts.append(m.sample(t)[0])
+        pts.append(point(m.sample(t)))
         if m.finished(t):
-            return np.array(pts), t, m.checks
+            return np.array(pts), t
 
 
 def compare_sync_modes(robot, n_moves: int, seed: int, limits: CartesianLimits = DEFAULT_LIMITS,

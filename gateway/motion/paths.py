@@ -43,7 +43,20 @@ class GeometryBounds:
     rot: tuple   # (max|w1|, max|w2|, max|w3|)
 
 
-class LinePath:
+class _Geodesic:
+    """Orientation R0·exp(σ·W) with σ = s/S, W = log(R0ᵀR1), shared by lines and arcs: its world rate per unit
+    of s is R0·W/S at every s (exp(σW)·W = W), so w1 is constant and w2 zero. Needs R0, W, angle, S, _w1, _zero."""
+
+    def rotation(self, s: float) -> np.ndarray:
+        if self.angle == 0.0:
+            return self.R0
+        return self.R0 @ so3.exp3((s / self.S) * self.W)
+
+    def rot_rates(self, s: float):
+        return self._w1, self._zero
+
+
+class LinePath(_Geodesic):
     """Straight line from (p0, R0) to (p1, R1), orientation on the SO(3) geodesic by the same parameter."""
     kind = "line"
 
@@ -73,14 +86,6 @@ class LinePath:
     def derivs(self, s: float):
         return self.p0 + s * self._dp, self._dp, self._zero
 
-    def rotation(self, s: float) -> np.ndarray:
-        if self.angle == 0.0:
-            return self.R0
-        return self.R0 @ so3.exp3((s / self.S) * self.W)
-
-    def rot_rates(self, s: float):
-        return self._w1, self._zero
-
     def state(self, s: float, sd: float, sdd: float):
         (p0, p1, p2), dp, w1, (W0, W1, W2) = self._floats
         if self.angle == 0.0:
@@ -93,7 +98,7 @@ class LinePath:
                 [x * sdd for x in dp], [x * sdd for x in w1])
 
 
-class ArcPath:
+class ArcPath(_Geodesic):
     """Circular arc from p0 through `via` to p1, parameterised by arc length; orientation as on a line."""
     kind = "arc"
 
@@ -149,14 +154,6 @@ class ArcPath:
         dp = -si * self.e1 + c * self.e2
         ddp = -radial / self.radius
         return p, dp, ddp
-
-    def rotation(self, s: float) -> np.ndarray:
-        if self.angle == 0.0:
-            return self.R0
-        return self.R0 @ so3.exp3((s / self.S) * self.W)
-
-    def rot_rates(self, s: float):
-        return self._w1, self._zero
 
     def state(self, s: float, sd: float, sdd: float):
         # derivs() term by term on floats

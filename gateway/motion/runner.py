@@ -177,7 +177,20 @@ class _Sample:
         self.slot, self.s, self.segment, self.u = slot, s, segment, u
 
 
-class _PathExec:
+class _Exec:
+    """What the runner asks of a move's execution, handed to its motion (path, phase or joint profile)."""
+
+    def finished(self, t):
+        return self.motion.finished(t)
+
+    def stop(self, t):
+        return self.motion.stop(t)
+
+    def set_override(self, k, t):
+        return self.motion.set_override(k, t)
+
+
+class _PathExec(_Exec):
     """A chain of MOVL/MOVC (blended) on the 1-DoF path profile."""
     cartesian = True
 
@@ -193,18 +206,8 @@ class _PathExec:
         slot, s_move = seg.move_position(st.s)
         return _Sample(p, R, v, w, a, alpha, slot, s_move, seg.path.kind, st.u)
 
-    def finished(self, t):
-        return self.motion.finished(t)
 
-    def stop(self, t):
-        return self.motion.stop(t)
-
-    def set_override(self, k, t):
-        self.motion.set_override(k, t)
-        return None
-
-
-class _PhaseExec:
+class _PhaseExec(_Exec):
     """One MOVL on the study's 6-DoF phase-synchronised Ruckig."""
     cartesian = True
 
@@ -219,17 +222,8 @@ class _PhaseExec:
         u = float(np.linalg.norm(p - self.p0))
         return _Sample(p.tolist(), R, v.tolist(), w.tolist(), a.tolist(), alpha.tolist(), 0, u, "line", u)
 
-    def finished(self, t):
-        return self.motion.finished(t)
 
-    def stop(self, t):
-        return self.motion.stop(t)
-
-    def set_override(self, k, t):
-        return self.motion.set_override(k, t)
-
-
-class _JointExec:
+class _JointExec(_Exec):
     cartesian = False
     segment = "joint"
 
@@ -238,15 +232,6 @@ class _JointExec:
 
     def sample(self, t):
         return self.motion.sample(t)
-
-    def finished(self, t):
-        return self.motion.finished(t)
-
-    def stop(self, t):
-        return self.motion.stop(t)
-
-    def set_override(self, k, t):
-        return self.motion.set_override(k, t)
 
 
 class _Planning:
