@@ -496,21 +496,13 @@ def _mcap_has_footer(path: Path) -> bool:
 
 
 def _check_mcap_start(path: Path, text: str) -> None:
-    size = path.stat().st_size
-    if size == 0:
-        raise RecordingError(f"{path}: empty file (0 bytes)")
-    with path.open("rb") as f:
-        magic = f.read(8)
+    size, magic = _head(path, 8)
     if magic != b"\x89MCAP0\r\n":
         raise RecordingError(f"{path}: not an MCAP file (its first bytes are not the MCAP magic)")
 
 
 def _check_ros1(path: Path, text: str) -> None:
-    size = path.stat().st_size
-    if size == 0:
-        raise RecordingError(f"{path}: empty file (0 bytes)")
-    with path.open("rb") as f:
-        head = f.read(4096)
+    size, head = _head(path, 4096)
     if not head.startswith(b"#ROSBAG V2.0\n"):
         raise RecordingError(f"{path}: not a ROS 1 bag (version 2.0 magic missing)")
     index_pos = _ros1_index_pos(head[13:])
@@ -523,6 +515,15 @@ def _check_ros1(path: Path, text: str) -> None:
         raise RecordingError(f"{path}: truncated file: {size} bytes, but its index starts at byte {index_pos} "
                              "(rebuild it with `rosbag reindex`)")
     raise RecordingError(f"{path}: damaged ROS 1 bag: {text}")
+
+
+def _head(path: Path, n: int) -> tuple[int, bytes]:
+    """(size, first n bytes) of a file that is not empty."""
+    size = path.stat().st_size
+    if size == 0:
+        raise RecordingError(f"{path}: empty file (0 bytes)")
+    with path.open("rb") as f:
+        return size, f.read(n)
 
 
 def _ros1_index_pos(rec: bytes) -> int | None:
@@ -546,11 +547,7 @@ def _ros1_index_pos(rec: bytes) -> int | None:
 
 
 def _check_sqlite(path: Path, text: str) -> None:
-    size = path.stat().st_size
-    if size == 0:
-        raise RecordingError(f"{path}: empty file (0 bytes)")
-    with path.open("rb") as f:
-        head = f.read(100)
+    size, head = _head(path, 100)
     if not head.startswith(b"SQLite format 3\x00"):
         raise RecordingError(f"{path}: not an SQLite database (rosbag2 .db3 expected)")
     if len(head) == 100:
