@@ -1,51 +1,20 @@
 """EMCY frames, error register 0x1001 and the pre-defined error field 0x1003 of our device."""
 import struct
-import uuid
-from pathlib import Path
 
-import can
 import pytest
 
-import drives
-from drives.device import Device
-from drives.router import Router
-from gateway.bus import open_bus
+from device_rig import DeviceRig
 
-EDS = Path(drives.__path__[0]) / "eds" / "servo.eds"
 NODE = 4
-
-
-class Clock:
-    t = 0.0
-
-    def __call__(self):
-        return self.t
 
 
 @pytest.fixture
 def rig():
-    chan = f"emcy-{uuid.uuid4().hex}"
-    plant, tester = open_bus(f"virtual:{chan}"), open_bus(f"virtual:{chan}")
-    router = Router(plant)
-    clock = Clock()
-    dev = Device(EDS, NODE, router.send, clock=clock)
-    router.add(dev)
-    dev.power_on()
-
-    def frames():
-        out = []
-        while (m := tester.recv(0)) is not None:
-            out.append((m.arbitration_id, bytes(m.data)))
-        return out
-
-    def sdo(data):
-        tester.send(can.Message(arbitration_id=0x600 + NODE, data=bytes(data), is_extended_id=False))
-        router.poll(0)
-        return frames()
-    frames()
-    yield dev, frames, sdo, clock
-    plant.shutdown()
-    tester.shutdown()
+    r = DeviceRig(NODE, "emcy")
+    r.dev.power_on()
+    r.frames()
+    yield r.dev, r.frames, r.sdo, r.clock
+    r.close()
 
 
 def history(dev):

@@ -1,51 +1,16 @@
 """NMT, heartbeat and the state rules of the device, frame by frame on a virtual bus (no physics)."""
-import uuid
-from pathlib import Path
-
-import can
 import pytest
 
-import drives
 from drives.device import Device, DeviceError
-from drives.router import Router
-from gateway.bus import open_bus
 
-EDS = Path(drives.__path__[0]) / "eds" / "servo.eds"
+from device_rig import EDS, DeviceRig
+
 NODE = 5
 
 
-class FakeClock:
-    def __init__(self):
-        self.t = 100.0
-
-    def __call__(self):
-        return self.t
-
-
-class Rig:
+class Rig(DeviceRig):
     def __init__(self, node=NODE, **kw):
-        chan = f"nmt-{uuid.uuid4().hex}"
-        self.plant_bus = open_bus(f"virtual:{chan}")
-        self.tester = open_bus(f"virtual:{chan}")
-        self.clock = FakeClock()
-        self.router = Router(self.plant_bus)
-        self.dev = Device(EDS, node, self.router.send, clock=self.clock, **kw)
-        self.router.add(self.dev)
-
-    def send(self, cob, data):
-        self.tester.send(can.Message(arbitration_id=cob, data=bytes(data), is_extended_id=False))
-        self.router.poll(0)
-        return self.frames()
-
-    def frames(self):
-        out = []
-        while (m := self.tester.recv(0)) is not None:
-            out.append((m.arbitration_id, bytes(m.data)))
-        return out
-
-    def close(self):
-        self.plant_bus.shutdown()
-        self.tester.shutdown()
+        super().__init__(node, "nmt", t0=100.0, **kw)
 
 
 @pytest.fixture

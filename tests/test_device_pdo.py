@@ -1,54 +1,29 @@
 """PDOs of our device on a virtual bus: the default CSP cycle, remapping by SDO (canopen.RemoteNode's
 procedure and our client's refusals), synchronous and event-driven transmission with a fake clock."""
 import struct
-import uuid
-from pathlib import Path
 
 import can
 import canopen
 import pytest
 
-import drives
 from drives.device import Device
-from drives.router import Router, RouterThread
+from drives.router import RouterThread
 from gateway.bus import open_bus
 from gateway.sdo_client import BusFrameIO, SdoAbortedError, SdoClient
 
-EDS = Path(drives.__path__[0]) / "eds" / "servo.eds"
+from device_rig import EDS, DeviceRig
+
 NODE = 3
 
 
-class Clock:
-    t = 50.0
-
-    def __call__(self):
-        return self.t
-
-
-class Rig:
+class Rig(DeviceRig):
     def __init__(self):
-        self.chan = f"pdo-{uuid.uuid4().hex}"
-        self.plant_bus = open_bus(f"virtual:{self.chan}")
-        self.tester = open_bus(f"virtual:{self.chan}")
-        self.clock = Clock()
         self.syncs = []
-        self.router = Router(self.plant_bus, on_sync=lambda c, ts: self.syncs.append((c, dict(self.dev.values))))
-        self.dev = Device(EDS, NODE, self.router.send, clock=self.clock)
-        self.router.add(self.dev)
+        super().__init__(NODE, "pdo", t0=50.0,
+                         on_sync=lambda c, ts: self.syncs.append((c, dict(self.dev.values))))
         self.rpdos = []
         self.dev.on_rpdo = self.rpdos.append
         self.dev.power_on()
-
-    def send(self, cob, data=b""):
-        self.tester.send(can.Message(arbitration_id=cob, data=bytes(data), is_extended_id=False))
-        self.router.poll(0)
-        return self.frames()
-
-    def frames(self):
-        out = []
-        while (m := self.tester.recv(0)) is not None:
-            out.append((m.arbitration_id, bytes(m.data)))
-        return out
 
     def start(self):
         return self.send(0x000, [0x01, NODE])
@@ -72,8 +47,7 @@ def rig():
     r = Rig()
     r.frames()
     yield r
-    r.plant_bus.shutdown()
-    r.tester.shutdown()
+    r.close()
 
 
 def test_default_csp_cycle(rig):

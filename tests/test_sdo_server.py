@@ -1,44 +1,29 @@
 """SDO server of our device: every transfer kind with our SdoClient and with canopen.RemoteNode, and each
 abort code provoked by a request (raw frames where no client makes the mistake)."""
 import struct
-import uuid
-from pathlib import Path
 
 import can
 import canopen
 import pytest
 
-import drives
-from drives.device import Device
-from drives.router import Router, RouterThread
+from drives.router import RouterThread
 from gateway.bus import open_bus
 from gateway.protocol import sdo as p
 from gateway.protocol.abort import SdoAbort
 from gateway.sdo_client import BusFrameIO, SdoAbortedError, SdoClient
 
-EDS = Path(drives.__path__[0]) / "eds" / "servo.eds"
+from device_rig import EDS, DeviceRig
+
 NODE = 7
 NAME = b"HIL servo drive SD-402"
 
 
-class Clock:
-    t = 10.0
-
-    def __call__(self):
-        return self.t
-
-
 @pytest.fixture
 def plant():
-    chan = f"sdo-{uuid.uuid4().hex}"
-    bus = open_bus(f"virtual:{chan}")
-    router = Router(bus)
-    clock = Clock()
-    dev = Device(EDS, NODE, router.send, clock=clock)
-    router.add(dev)
-    dev.power_on()
-    yield chan, router, dev, clock
-    bus.shutdown()
+    r = DeviceRig(NODE, "sdo", t0=10.0)
+    r.dev.power_on()
+    yield r.chan, r.router, r.dev, r.clock
+    r.close()
 
 
 @pytest.fixture
