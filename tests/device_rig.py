@@ -58,3 +58,26 @@ class DeviceRig:
     def close(self) -> None:
         self.plant_bus.shutdown()
         self.tester.shutdown()
+
+
+class ServedNodes:
+    """Servo devices (protocol, no physics) behind one Router on a virtual channel of their own, each storing
+    its parameters in ``storage_dir``: a plant for the commands' tests, served with ``RouterThread(router)``."""
+
+    def __init__(self, storage_dir: Path, name: str):
+        self.chan = f"{name}-{uuid.uuid4().hex}"
+        self.bus = open_bus(f"virtual:{self.chan}")
+        self.router = Router(self.bus)
+        self.storage_dir = Path(storage_dir)
+        self.devices: dict[int, Device] = {}
+
+    def add(self, node: int, serial: int) -> Device:
+        dev = Device(drives.SERVO_EDS, node, self.router.send, factory={(0x1018, 4): serial},
+                     storage=self.storage_dir / f"node{node}.json")
+        self.router.add(dev)
+        dev.power_on()
+        self.devices[node] = dev
+        return dev
+
+    def close(self) -> None:
+        self.bus.shutdown()

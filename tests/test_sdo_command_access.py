@@ -3,48 +3,30 @@ in-process through the argparse parser, checking stdout, stderr and the exit cod
 import argparse
 import re
 import struct
-import uuid
 
 import canopen
 import pytest
 
 import drives
 from drives.device import Device
-from drives.router import Router, RouterThread
+from drives.router import RouterThread
 from gateway import sdo_command
 from gateway.bus import open_bus
 from gateway.protocol.abort import SdoAbort
+
+from device_rig import ServedNodes
 
 NODE = 5
 SERIAL = 0x1234ABCD
 
 
-class Plant:
-    """Simulated nodes on their own virtual channel, served from a thread."""
-
-    def __init__(self, storage_dir):
-        self.chan = f"sdocmd-{uuid.uuid4().hex}"
-        self.bus = open_bus(f"virtual:{self.chan}")
-        self.router = Router(self.bus)
-        self.storage_dir = storage_dir
-        self.devices = {}
-
-    def add(self, node, serial=SERIAL):
-        dev = Device(drives.SERVO_EDS, node, self.router.send, factory={(0x1018, 4): serial},
-                     storage=self.storage_dir / f"node{node}.json")
-        self.router.add(dev)
-        dev.power_on()
-        self.devices[node] = dev
-        return dev
-
-
 @pytest.fixture
 def plant(tmp_path):
-    p = Plant(tmp_path)
-    p.add(NODE)
+    p = ServedNodes(tmp_path, "sdocmd")
+    p.add(NODE, SERIAL)
     with RouterThread(p.router):
         yield p
-    p.bus.shutdown()
+    p.close()
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ restart with --store; refusals with the device's abort code and file:line; malfo
 import argparse
 import logging
 import struct
-import uuid
 import warnings
 
 import canopen
@@ -12,32 +11,16 @@ import pytest
 
 import drives
 from drives.device import Device
-from drives.router import Router, RouterThread
+from drives.router import RouterThread
 from gateway import sdo_command
-from gateway.bus import open_bus
+
+from device_rig import ServedNodes
 
 A, B = 5, 6
 
 
 def f32(x):
     return struct.unpack("<f", struct.pack("<f", x))[0]
-
-
-class Plant:
-    def __init__(self, tmp_path):
-        self.chan = f"dcfcmd-{uuid.uuid4().hex}"
-        self.bus = open_bus(f"virtual:{self.chan}")
-        self.router = Router(self.bus)
-        self.tmp = tmp_path
-        self.devices = {}
-
-    def add(self, node, serial):
-        dev = Device(drives.SERVO_EDS, node, self.router.send, factory={(0x1018, 4): serial},
-                     storage=self.tmp / f"node{node}.json")
-        self.router.add(dev)
-        dev.power_on()
-        self.devices[node] = dev
-        return dev
 
 
 def configure(dev):
@@ -56,12 +39,12 @@ def configure(dev):
 
 @pytest.fixture
 def plant(tmp_path):
-    p = Plant(tmp_path)
+    p = ServedNodes(tmp_path, "dcfcmd")
     configure(p.add(A, serial=1001))
     p.add(B, serial=1002)
     with RouterThread(p.router):
         yield p
-    p.bus.shutdown()
+    p.close()
 
 
 @pytest.fixture
