@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from gateway.cli import main
+from shared_recordings import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "recordings"
 
 
 def hil(capsys, *argv):

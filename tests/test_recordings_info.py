@@ -1,7 +1,6 @@
 """info(): per-topic figures checked against counts computed independently (mcap library, sqlite3, the
 README of the shared recordings, full deserialization) and on a bag with known gaps and backward stamps."""
 import sqlite3
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +9,9 @@ from rosbags.rosbag1 import Reader as Ros1Reader
 
 from gateway.recordings import info, open_recording
 from gateway.recordings.rosmsgs import McapBagWriter, point_stamped, pose_stamped
+from shared_recordings import SHARED
 
-R = Path("/work/shared/recordings")
+R = SHARED
 REF = R / "rosbag2_reference"
 
 

@@ -8,8 +8,9 @@ import pytest
 
 from gateway.recordings import (GrooveExtractor, JointType, RangerFormatError, RangerGeometry, info, read_ranger,
                                 read_seam)
+from shared_recordings import SHARED
 
-RANGER = Path("/work/shared/recordings/laser_profiles/sick_ranger_e55__weld_test_buff.dat")
+RANGER = SHARED / "laser_profiles" / "sick_ranger_e55__weld_test_buff.dat"
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "ranger_to_bag.py"
 
 

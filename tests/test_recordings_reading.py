@@ -8,8 +8,9 @@ import pytest
 from mcap.reader import make_reader
 
 from gateway.recordings import RecordingError, open_recording
+from shared_recordings import SHARED
 
-R = Path("/work/shared/recordings")
+R = SHARED
 SICK = R / "ros1/sick_scan_xd__rms_1xxx_lms_1xx_movement_off.bag"
 HUSKY = R / "ros1/robot_localization__test1.bag"
 EMBAG = R / "ros1/embag__test.bag"

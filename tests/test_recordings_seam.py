@@ -1,6 +1,5 @@
 """read_seam: which topic, the refusals of bags without seam data, sanity limits, poses from tf,
 SeamFrame in ROS 1, LaserScan profiles through an extractor."""
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,8 +8,9 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from gateway.recordings import (SEAM_FRAME, FilletExtractor, JointType, ProfileGeometry, RecordingError,
                                 SeamRecordingError, read_seam, seam_frame_definition, typestore)
 from gateway.recordings.rosmsgs import McapBagWriter, header, pose_stamped
+from shared_recordings import SHARED
 
-R = Path("/work/shared/recordings")
+R = SHARED
 REF = R / "rosbag2_reference"
 T0 = 1_700_000_000_000_000_000
 

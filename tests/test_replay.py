@@ -1,6 +1,5 @@
 """`hil replay`: a log onto a bus with its timing and filters, and a run's can.log against the plant alone."""
 import threading
-from pathlib import Path
 
 import can
 
@@ -8,8 +7,8 @@ from gateway.cli import main
 from gateway.replay import ReplayOptions, is_master_frame, is_tpdo, replay
 from gateway.rig import Rig, RunOptions
 from programs import program
+from shared_recordings import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "recordings"
 
 SHORT = program("short", """
   - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}

@@ -2,7 +2,6 @@
 world from recorded or nominal sensor poses."""
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,8 @@ from drives.sensors import DEFAULT_SENSOR, SensorDescription
 from gateway.motion import parse_program
 from gateway.recordings import SeamDescription, SeamRecordingError, make_recording, read_seam
 from gateway.tracking import NominalPath, NominalPathError, SeamSetup, WorldSeamSourceError, world_seam_from_track
+from shared_recordings import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "recordings"
 
 PROGRAM = """
 program: nominal_test
