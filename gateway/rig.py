@@ -409,8 +409,10 @@ class _Progress:
         self.last = 0.0
         if enabled:
             from tqdm import tqdm
-            self.bar = tqdm(unit="s sim", bar_format="{desc} {n:.1f} s simulated [{elapsed}, {postfix}]",
-                            file=sys.stderr)
+            # tqdm puts ", " before the postfix itself; disable=None: no bar when stderr is not a terminal
+            # (a log would get every redraw)
+            self.bar = tqdm(unit="s sim", bar_format="{desc} {n:.1f} s simulated [{elapsed}{postfix}]",
+                            file=sys.stderr, disable=None)
 
     def update(self, t: float) -> None:
         if self.bar is None or t - self.last < 0.25:
