@@ -10,8 +10,8 @@ drives answer exactly as they did in the run, and ``compare`` checks their TPDOs
 from __future__ import annotations
 
 import time
-from collections import defaultdict
-from dataclasses import dataclass
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -57,6 +57,7 @@ class ReplayResult:
     mismatches: int = 0
     first_mismatch: str = ""
     tpdos: list | None = None         # (cob_id, data) the plant sent, when replayed against it
+    others: Counter = field(default_factory=Counter)   # node -> TPDOs in the log of nodes the plant has not
 
 
 def _wanted(options: ReplayOptions):
@@ -130,10 +131,15 @@ def _replay_against_plant(options: ReplayOptions, out) -> ReplayResult:
         plant.close()
     result = ReplayResult(frames=n, tpdos=sent)
     if options.compare:
+        # the drives' TPDOs only: other devices of the run (the seam sensor) are not in this plant
+        served = set(options.nodes)
         original = defaultdict(list)
         for msg in frames:
             if is_tpdo(msg.arbitration_id):
-                original[msg.arbitration_id].append(bytes(msg.data))
+                if msg.arbitration_id & 0x7F in served:
+                    original[msg.arbitration_id].append(bytes(msg.data))
+                else:
+                    result.others[msg.arbitration_id & 0x7F] += 1
         produced = defaultdict(list)
         for cob, data in sent:
             produced[cob].append(data)
@@ -150,14 +156,23 @@ def _replay_against_plant(options: ReplayOptions, out) -> ReplayResult:
         result.ok = result.mismatches == 0
         if out is not None:
             if result.ok:
-                print(f"{n} master frames replayed against the plant: all {result.compared} TPDOs identical "
-                      f"to the log", file=out)
+                print(f"{n} master frames replayed against the plant: all {result.compared} TPDOs of nodes "
+                      f"{_nodes_text(served)} identical to the log", file=out)
             else:
                 print(f"{n} master frames replayed against the plant: {result.mismatches} of {result.compared} "
-                      f"TPDOs differ; first: {result.first_mismatch}", file=out)
+                      f"TPDOs of nodes {_nodes_text(served)} differ; first: {result.first_mismatch}", file=out)
+            if result.others:
+                others = ", ".join(f"{count} of node {node} (0x{node:02X})"
+                                   for node, count in sorted(result.others.items()))
+                print(f"not compared, their devices are not in the plant: the log's TPDOs {others}", file=out)
     elif out is not None:
         print(f"{n} master frames replayed against the plant; it answered with {len(sent)} TPDOs", file=out)
     return result
+
+
+def _nodes_text(nodes) -> str:
+    ns = sorted(nodes)
+    return f"{ns[0]}–{ns[-1]}" if ns == list(range(ns[0], ns[-1] + 1)) and len(ns) > 2 else ",".join(map(str, ns))
 
 
 def _sleep_until(t_wall: float) -> None:

@@ -25,12 +25,36 @@ def test_a_runs_can_log_replayed_against_the_plant_reproduces_the_drives_tpdos(t
     code = main(["replay", str(log), "--plant", "--compare"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "TPDOs identical to the log" in out
+    assert "TPDOs of nodes 1–6 identical to the log" in out
     # and independently: the TPDOs of the log, frame for frame
     original = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log)) if is_tpdo(m.arbitration_id)]
     again = replay(ReplayOptions(log=log, plant=True)).tpdos
     assert len(original) > 6 * 1000
     assert sorted(original) == sorted(again)
+
+
+def test_tpdos_of_devices_the_plant_has_not_are_left_out_of_the_comparison_and_counted(tmp_path, capsys):
+    # a tracked run's log also holds the seam sensor's TPDOs (node 0x20): the replayed plant has the drives only
+    program = tmp_path / "short.yaml"
+    program.write_text(SHORT)
+    assert Rig(RunOptions(program=program, out=tmp_path / "run", extra_cycles=50)).run().stop_reason is None
+    lines = (tmp_path / "run" / "can.log").read_text().splitlines(keepends=True)
+    channel = lines[0].split()[1]
+    mixed, sensor = [], 0
+    for k, line in enumerate(lines):
+        mixed.append(line)
+        if k >= 100 and k % 50 == 0:           # a sensor frame stamped as the frame before it
+            mixed.append(f"{line.split()[0]} {channel} 1A0#0080008000000000 R\n")
+            sensor += 1
+    log = tmp_path / "with_sensor.log"
+    log.write_text("".join(mixed))
+    original = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))
+                if is_tpdo(m.arbitration_id) and m.arbitration_id != 0x1A0]
+    code = main(["replay", str(log), "--plant", "--compare"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert f"all {len(original)} TPDOs of nodes 1–6 identical to the log" in out
+    assert f"the log's TPDOs {sensor} of node 32 (0x20)" in out
 
 
 def test_replay_onto_a_bus_keeps_order_filters_and_spacing():
