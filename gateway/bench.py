@@ -7,7 +7,7 @@ Sections (all by default; `--only a,b`):
   sdo     expedited SDO upload round trip: our drive vs canopen's LocalNode serving the same object
   ik      the controller's per-cycle IK (analytic OPW, seeded) vs a damped least-squares IK on pinocchio
   stack   the shipped weld program, 6 axes at 1 ms lockstep, plant + master + motion + recording, vs the same
-          run without recording; peak memory of the process
+          run without recording, and with the record written in the run's thread; peak memory
   jitter  real-time SYNC pacing: our master's SYNC vs canopen's SYNC producer, 1 ms, same duration
   sync    path deviation of the 6-DoF phase-synchronised MOVL vs the 1-DoF path mode on the same random moves
 The machine is shared by whatever else runs: run it on a quiet machine and read the figures side by side.
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import resource
 import statistics
 import sys
@@ -187,10 +186,11 @@ def bench_stack(rows, quick, out_dir: Path):
     from gateway.motion import RUN_PROGRAM
     from gateway.tracking import DEFAULT_RECORDING
     runs = {}
-    for label, bag, out in (("tracked, recorded", DEFAULT_RECORDING, out_dir / "bench-tracked"),
-                            ("recorded", None, out_dir / "bench-recorded"),
-                            ("bare", None, None)):
-        result = Rig(RunOptions(program=RUN_PROGRAM, bag=bag, out=out, extra_cycles=50)).run()
+    for label, bag, out, own in (("tracked, recorded", DEFAULT_RECORDING, out_dir / "bench-tracked", True),
+                                 ("recorded", None, out_dir / "bench-recorded", True),
+                                 ("recorded inline", None, out_dir / "bench-inline", False),
+                                 ("bare", None, None, True)):
+        result = Rig(RunOptions(program=RUN_PROGRAM, bag=bag, out=out, extra_cycles=50, record_process=own)).run()
         if result.stop_reason:
             raise RuntimeError(f"bench stack run ({label}) stopped: {result.stop_reason}")
         runs[label] = result
@@ -200,6 +200,8 @@ def bench_stack(rows, quick, out_dir: Path):
          "the same without recording")
     _row(rows, "stack", "the same, wall time per cycle", per_cycle["recorded"], "µs", per_cycle["bare"],
          "without recording")
+    _row(rows, "stack", "the record written by its own process (the second core), wall time per cycle",
+         per_cycle["recorded"], "µs", per_cycle["recorded inline"], "written in the run's own thread")
     _row(rows, "stack", "`hil run` as shipped: + seam sensor on the bus + tracking, real-time factor",
          runs["tracked, recorded"].realtime_factor, "×", runs["recorded"].realtime_factor, "without tracking")
     _row(rows, "stack", "`hil run` as shipped, wall time per cycle", per_cycle["tracked, recorded"], "µs",
@@ -209,6 +211,8 @@ def bench_stack(rows, quick, out_dir: Path):
          "s", None, "")
     _row(rows, "stack", "peak memory of the process (max RSS)", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
          / 1024.0, "MiB", None, "")
+    _row(rows, "stack", "peak memory of the record writer process (max RSS)",
+         resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, "MiB", None, "")
 
 
 # ---- jitter -----------------------------------------------------------------------------------------------------

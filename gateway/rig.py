@@ -59,6 +59,7 @@ class RunOptions:
     faults: tuple[str, ...] = ()        # fault specs (gateway.faults): drop:..., silence:..., collide:...
     log: object = None                  # callable(text) for events
     observer: object = None             # callable(cmd, fb, q_act) every cycle (tests, tools)
+    record_process: bool = True         # the record written by a process of its own (the second core)
 
 
 @dataclass
@@ -88,7 +89,7 @@ class Rig:
     def __init__(self, options: RunOptions):
         self.options = options
         self.program = load_program(options.program)
-        name = options.robot or self.program.robot
+        name = self.robot_name = options.robot or self.program.robot
         self.robot = robots_pkg.load(name)
         self.spec = BusSpec.parse(options.bus)
         self.plant = None
@@ -233,6 +234,8 @@ class Rig:
             self._prepare_tracking()
             self._open_recorder()
             self._start_plant()
+            if self.recorder is not None and hasattr(self.recorder, "wait_ready"):
+                self.recorder.wait_ready()           # its refusal (the folder exists, ...) before the bus work
             if self.seam is not None and self.sensor is None:
                 self._event("no seam sensor: the plant is not in this process (tracking needs the recording "
                             "where the drives are); running without tracking")
@@ -289,6 +292,11 @@ class Rig:
         opt = self.options
         if opt.out is None:
             return
+        if opt.record_process:
+            from gateway.record.writer_process import RecorderProcess
+            self.recorder = RecorderProcess(Path(opt.out), robot=self.robot_name, nodes=opt.nodes,
+                                            channel=self.spec.channel, bitrate=self.spec.bitrate or 1_000_000)
+            return
         from gateway.record import RunRecorder
         self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel,
                                     bitrate=self.spec.bitrate or 1_000_000)
@@ -312,6 +320,8 @@ class Rig:
         rec = self.recorder
         if rec is not None:
             from gateway.record import CycleSample
+            # a writer process computes the actual TCP itself, off this thread
+            kin_act = None if getattr(rec, "computes_tcp_act", False) else kin
         runner.start(q0)
         if rec is not None and self.seam is not None and self.seam.track.truth is not None:
             rec.seam_truth(self.seam.track.truth.world)
@@ -347,7 +357,7 @@ class Rig:
                 # against the state it is due at, so following errors are the drives', not the cycle's delay
                 if due is None:          # the first cycle starts at rest where the command is
                     due = (cmd, tau_ff)
-                rec.cycle(_sample(fb, due[0], q_act, kin, self.plant, master, due[1], CycleSample))
+                rec.cycle(_sample(fb, due[0], q_act, kin_act, self.plant, master, due[1], CycleSample))
                 due = (cmd, tau_ff)
                 while moves_seen < len(runner.moves) and not math.isnan(runner.moves[moves_seen].t_end):
                     rec.move(runner.moves[moves_seen])
@@ -391,7 +401,8 @@ def _sample(fb, cmd, q_act, kin, plant, master, tau_ff, CycleSample):
     return CycleSample(
         t=fb.t, q_cmd=cmd.q, q_act=q_act, qd_act=plant.qd if plant is not None else fb.velocity,
         tau_act=fb.torque, statusword=fb.statusword, mode=_CSP_MODES[:len(fb.statusword)],
-        following_error=cmd.q - q_act, tcp_cmd=cmd.pose, tcp_act=kin.fk(q_act), correction=cmd.correction,
+        following_error=cmd.q - q_act, tcp_cmd=cmd.pose, tcp_act=kin.fk(q_act) if kin is not None else None,
+        correction=cmd.correction,
         move=cmd.move, kind=cmd.kind, segment=cmd.segment, path_distance=cmd.path_distance, arc_on=cmd.arc_on,
         late_frames=fb.late, compute_time=master.stats.cycle_compute[-1] if master.stats.cycle_compute else 0.0,
         qd_cmd=cmd.qd, tau_cmd=tau_ff)
