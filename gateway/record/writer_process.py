@@ -31,6 +31,9 @@ from .errors import RecordError
 from .sample import CycleSample, SeamSample
 
 _LEN = struct.Struct("<I")
+# a classic data frame as the writer gets it: timestamp, identifier, flags (1 extended, 2 received), dlc, data
+_FRAME = struct.Struct("<dIBB8s")
+_EXT, _RX = 1, 2
 _SEAM_FIELDS = tuple(f.name for f in fields(SeamSample))
 # which optional parts a cycle row has, as bits
 _QD, _TAU, _CODE, _CORR, _TCP = 1, 2, 4, 8, 16
@@ -64,6 +67,7 @@ class RecorderProcess:
         except (ImportError, OSError):
             pass
         self._ops: list = []
+        self._frames = bytearray()                   # classic frames since the last other operation, packed
         self._cycles_in_batch = 0
         self._ready = False
         self.closed = False
@@ -71,16 +75,29 @@ class RecorderProcess:
                                   bitrate=bitrate))])
 
     # --- what the master's taps give: copies, since the master reuses its sent Message objects ------------------
+    # (packed at once: struct is cheaper than pickling a tuple per frame, and the master reuses its Messages)
     def can_frame(self, msg, rx: bool) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
-            self._ops.append(("x", _message_copy(msg), rx))
+            self._op(("x", _message_copy(msg), rx))
         else:
-            self._ops.append((msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.dlc, bytes(msg.data), rx))
+            self._frames += _FRAME.pack(msg.timestamp, msg.arbitration_id, (_RX if rx else 0) |
+                                        (_EXT if msg.is_extended_id else 0), msg.dlc, msg.data)
 
     def can_frames(self, msgs, rx: bool) -> None:
-        self._ops.append(("F", rx, [(m.timestamp, m.arbitration_id, m.is_extended_id, m.dlc, bytes(m.data))
-                                    if not (m.is_error_frame or m.is_remote_frame or m.is_fd) else _message_copy(m)
-                                    for m in msgs]))
+        buf, pack, base = self._frames, _FRAME.pack, _RX if rx else 0
+        for m in msgs:
+            if m.is_error_frame or m.is_remote_frame or m.is_fd:
+                self.can_frame(m, rx)
+                buf = self._frames
+            else:
+                buf += pack(m.timestamp, m.arbitration_id, base | (_EXT if m.is_extended_id else 0), m.dlc, m.data)
+
+    def _op(self, op) -> None:
+        """An operation after the frames so far (which keep their place before it)."""
+        if self._frames:
+            self._ops.append(("B", bytes(self._frames)))
+            self._frames.clear()
+        self._ops.append(op)
 
     # --- per cycle ---------------------------------------------------------------------------------------------
     def cycle(self, s: CycleSample) -> None:
@@ -107,7 +124,7 @@ class RecorderProcess:
             row = np.concatenate(parts).tobytes()
         except (TypeError, ValueError) as err:
             raise RecordError(f"cycle sample at t={s.t} s: {err}") from None
-        self._ops.append(("c", s.t, row, flags, s.move, s.kind, s.segment, s.path_distance, s.arc_on,
+        self._op(("c", s.t, row, flags, s.move, s.kind, s.segment, s.path_distance, s.arc_on,
                           s.late_frames, s.compute_time, s.bus_bits))
         self._cycles_in_batch += 1
         if self._cycles_in_batch >= self.batch_cycles:
@@ -116,21 +133,21 @@ class RecorderProcess:
     # --- sparse inputs -----------------------------------------------------------------------------------------
     def seam_frame(self, t: float, frame) -> None:
         if isinstance(frame, SeamSample):      # as fields: a slotted frozen dataclass pickles only on 3.11+
-            self._ops.append(("s", t, tuple(getattr(frame, n) for n in _SEAM_FIELDS)))
+            self._op(("s", t, tuple(getattr(frame, n) for n in _SEAM_FIELDS)))
         else:
-            self._ops.append(("call", "seam_frame", (t, frame), {}))
+            self._op(("call", "seam_frame", (t, frame), {}))
 
     def seam_truth(self, world=None, *, t=None, lateral=None, height=None) -> None:
-        self._ops.append(("call", "seam_truth", (world,), dict(t=t, lateral=lateral, height=height)))
+        self._op(("call", "seam_truth", (world,), dict(t=t, lateral=lateral, height=height)))
 
     def move(self, record) -> None:
-        self._ops.append(("call", "move", (record,), {}))
+        self._op(("call", "move", (record,), {}))
 
     def event(self, t: float, text: str, level: str = "warn") -> None:
-        self._ops.append(("call", "event", (t, text, level), {}))
+        self._op(("call", "event", (t, text, level), {}))
 
     def boot_done(self) -> None:
-        self._ops.append(("call", "boot_done", (), {}))
+        self._op(("call", "boot_done", (), {}))
         self._flush()
 
     def wait_ready(self) -> None:
@@ -154,7 +171,8 @@ class RecorderProcess:
         self.closed = True
         if self._proc.poll() is None:
             try:
-                self._send(self._ops + [("close", summary or {})])
+                self._op(("close", summary or {}))
+                self._send(self._ops)
             except RecordError:
                 pass                                   # the writer ended: its reason is read below
             self._ops = []
@@ -253,10 +271,17 @@ class _Writer:
         frame, frames = rec.can_frame, rec.can_frames
         for op in ops:
             tag = op[0]
-            if tag.__class__ is float:                 # a classic frame, the fast path
-                frame(_Frame(op[0], op[1], op[2], op[3], op[4]), op[5])
-            elif tag == "F":
-                frames([_Frame(*f) if f.__class__ is tuple else f for f in op[2]], op[1])
+            if tag == "B":                             # classic frames, in order, a run of each direction at a time
+                run, rx = [], None
+                for ts, ident, flags, dlc, data in _FRAME.iter_unpack(op[1]):
+                    is_rx = bool(flags & _RX)
+                    if is_rx is not rx and run:
+                        frames(run, rx)
+                        run = []
+                    rx = is_rx
+                    run.append(_Frame(ts, ident, bool(flags & _EXT), dlc, data[:dlc]))
+                if run:
+                    frames(run, rx)
             elif tag == "c":
                 rec.cycle(self._sample(op))
             elif tag == "s":
