@@ -104,18 +104,10 @@ class RecorderProcess:
         parts = [s.q_cmd, s.q_act, s.qd_act, s.tau_act, s.statusword, s.mode, s.following_error,
                  s.tcp_cmd.p, s.tcp_cmd.R.ravel()]
         flags = 0
-        if s.qd_cmd is not None:
-            parts.append(s.qd_cmd)
-            flags |= _QD
-        if s.tau_cmd is not None:
-            parts.append(s.tau_cmd)
-            flags |= _TAU
-        if s.error_code is not None:
-            parts.append(s.error_code)
-            flags |= _CODE
-        if s.correction is not None:
-            parts.append(s.correction)
-            flags |= _CORR
+        for value, bit in ((s.qd_cmd, _QD), (s.tau_cmd, _TAU), (s.error_code, _CODE), (s.correction, _CORR)):
+            if value is not None:
+                parts.append(value)
+                flags |= bit
         if s.tcp_act is not None:
             parts.append(s.tcp_act.p)
             parts.append(s.tcp_act.R.ravel())
