@@ -234,7 +234,7 @@ class Rig:
             self._prepare_tracking()
             self._open_recorder()
             self._start_plant()
-            if self.recorder is not None and hasattr(self.recorder, "wait_ready"):
+            if self.recorder is not None:
                 self.recorder.wait_ready()           # its refusal (the folder exists, ...) before the bus work
             if self.seam is not None and self.sensor is None:
                 self._event("no seam sensor: the plant is not in this process (tracking needs the recording "
@@ -321,7 +321,7 @@ class Rig:
         if rec is not None:
             from gateway.record import CycleSample
             # a writer process computes the actual TCP itself, off this thread
-            kin_act = None if getattr(rec, "computes_tcp_act", False) else kin
+            kin_act = None if rec.computes_tcp_act else kin
         runner.start(q0)
         if rec is not None and self.seam is not None and self.seam.track.truth is not None:
             rec.seam_truth(self.seam.track.truth.world)

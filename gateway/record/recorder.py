@@ -231,6 +231,13 @@ class RunRecorder:
             self._segment_due = s.t + self.segment_seconds
         self._wall0 = time.perf_counter()
 
+    # --- what the rig asks of a recorder in this process or in a writer process (writer_process.py) -------------
+    #: the caller gives tcp_act in every sample (RecorderProcess computes it in its writer)
+    computes_tcp_act = False
+
+    def wait_ready(self) -> None:
+        """Opened in the constructor: nothing to wait for (RecorderProcess opens its record in the writer)."""
+
     # --- the tap ---------------------------------------------------------------------------------------------
     def can_frame(self, msg: can.Message, rx: bool) -> None:
         """A frame the master sent (rx=False) or received (rx=True), stamped on the run's clock.

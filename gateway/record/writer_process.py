@@ -1,11 +1,11 @@
 """The run recorder in a process of its own, so that writing the record uses the machine's second core.
 
-In one process, the record (a can.log line per frame, the MCAP columns and chunks, FK of the actual TCP) costs
-the run's thread about as much as the whole motion does. ``RecorderProcess`` has the rig's side of
-``RunRecorder``'s interface and only copies what it is given: a CAN frame becomes a tuple, a cycle one row of
-floats; every ``batch_cycles`` cycles the batch goes to the writer process through a pipe, pickled. The writer
-(``python -m gateway.record.writer_process``) feeds a real ``RunRecorder`` with it, in the same order, so the run
-folder is the same as in one process, and computes what was left to it (the actual TCP by FK).
+In one process, the record (a can.log line per frame, the MCAP columns and chunks, FK of the actual TCP) costs the
+run's thread about as much as the whole motion does. ``RecorderProcess`` has the rig's side of ``RunRecorder``'s
+interface and only copies what it is given: a CAN frame is packed with struct, a cycle becomes one row of floats;
+every ``batch_cycles`` cycles the batch goes to the writer process through a pipe, pickled. The writer (``python -m
+gateway.record.writer_process``) feeds a real ``RunRecorder`` with it, in the same order, so the run folder is the
+same as in one process, and computes what was left to it (the actual TCP by FK).
 
 A fault in the writer (a bad sample, a full disk) reaches the run at its next batch as a RecordError with the
 writer's one-line reason. When the run's process dies without closing the record (kill -9), the writer sees its
@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from robots import Pose
+
 from .errors import RecordError
 from .sample import CycleSample, SeamSample
 
@@ -38,8 +40,8 @@ _SEAM_FIELDS = tuple(f.name for f in fields(SeamSample))
 # which optional parts a cycle row has, as bits
 _QD, _TAU, _CODE, _CORR, _TCP = 1, 2, 4, 8, 16
 READY_WAIT = 120.0           # s for the writer to import and open the record; a bound for a hung writer only
-CLOSE_WAIT = 600.0
-PIPE_SIZE = 1 << 20          # bytes: Linux's limit for an unprivileged process           # s to finish the record and write the report
+CLOSE_WAIT = 600.0           # s to finish the record and write the report
+PIPE_SIZE = 1 << 20          # bytes: Linux's limit for an unprivileged process
 
 
 class RecorderProcess:
@@ -74,8 +76,8 @@ class RecorderProcess:
         self._send([("open", dict(out_dir=str(out_dir), robot=robot, nodes=list(nodes), channel=channel,
                                   bitrate=bitrate))])
 
-    # --- what the master's taps give: copies, since the master reuses its sent Message objects ------------------
-    # (packed at once: struct is cheaper than pickling a tuple per frame, and the master reuses its Messages)
+    # --- what the master's taps give, packed at once: the master reuses its sent Message objects, and struct is
+    # cheaper than pickling a tuple per frame -------------------------------------------------------------------
     def can_frame(self, msg, rx: bool) -> None:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
             self._op(("x", _message_copy(msg), rx))
@@ -87,8 +89,7 @@ class RecorderProcess:
         buf, pack, base = self._frames, _FRAME.pack, _RX if rx else 0
         for m in msgs:
             if m.is_error_frame or m.is_remote_frame or m.is_fd:
-                self.can_frame(m, rx)
-                buf = self._frames
+                self.can_frame(m, rx)                # _op empties the same buffer in place
             else:
                 buf += pack(m.timestamp, m.arbitration_id, base | (_EXT if m.is_extended_id else 0), m.dlc, m.data)
 
@@ -116,8 +117,8 @@ class RecorderProcess:
             row = np.concatenate(parts).tobytes()
         except (TypeError, ValueError) as err:
             raise RecordError(f"cycle sample at t={s.t} s: {err}") from None
-        self._op(("c", s.t, row, flags, s.move, s.kind, s.segment, s.path_distance, s.arc_on,
-                          s.late_frames, s.compute_time, s.bus_bits))
+        self._op(("c", s.t, row, flags, s.move, s.kind, s.segment, s.path_distance, s.arc_on, s.late_frames,
+                  s.compute_time, s.bus_bits))
         self._cycles_in_batch += 1
         if self._cycles_in_batch >= self.batch_cycles:
             self._flush()
@@ -250,7 +251,7 @@ class _Writer:
 
     def __init__(self, config: dict):
         import robots
-        from .recorder import RunRecorder
+        from .recorder import RunRecorder          # the writer's imports, not the run's
         self.robot = robots.load(config["robot"])
         self.kin = self.robot.kinematics()
         self.n = len(config["nodes"])
@@ -290,7 +291,6 @@ class _Writer:
         return False
 
     def _sample(self, op) -> CycleSample:
-        from robots import Pose
         _, t, row, flags, move, kind, segment, path_distance, arc_on, late, compute, bus_bits = op
         v = np.frombuffer(row, dtype=float)
         n = self.n
