@@ -2,6 +2,7 @@
 import threading
 
 import can
+import pytest
 
 from gateway.cli import main
 from gateway.replay import ReplayOptions, is_master_frame, is_tpdo, replay
@@ -16,12 +17,19 @@ SHORT = program("short", """
 """)
 
 
-def test_a_runs_can_log_replayed_against_the_plant_reproduces_the_drives_tpdos(tmp_path, capsys):
-    program = tmp_path / "short.yaml"
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory):
+    """The can.log of a short run (both tests below replay it; neither changes it)."""
+    folder = tmp_path_factory.mktemp("replay")
+    program = folder / "short.yaml"
     program.write_text(SHORT)
-    result = Rig(RunOptions(program=program, out=tmp_path / "run", extra_cycles=50)).run()
+    result = Rig(RunOptions(program=program, out=folder / "run", extra_cycles=50)).run()
     assert result.stop_reason is None
-    log = tmp_path / "run" / "can.log"
+    return folder / "run" / "can.log"
+
+
+def test_a_runs_can_log_replayed_against_the_plant_reproduces_the_drives_tpdos(run_log, capsys):
+    log = run_log
     code = main(["replay", str(log), "--plant", "--compare"])
     out = capsys.readouterr().out
     assert code == 0, out
@@ -33,12 +41,9 @@ def test_a_runs_can_log_replayed_against_the_plant_reproduces_the_drives_tpdos(t
     assert sorted(original) == sorted(again)
 
 
-def test_tpdos_of_devices_the_plant_has_not_are_left_out_of_the_comparison_and_counted(tmp_path, capsys):
+def test_tpdos_of_devices_the_plant_has_not_are_left_out_of_the_comparison_and_counted(run_log, tmp_path, capsys):
     # a tracked run's log also holds the seam sensor's TPDOs (node 0x20): the replayed plant has the drives only
-    program = tmp_path / "short.yaml"
-    program.write_text(SHORT)
-    assert Rig(RunOptions(program=program, out=tmp_path / "run", extra_cycles=50)).run().stop_reason is None
-    lines = (tmp_path / "run" / "can.log").read_text().splitlines(keepends=True)
+    lines = run_log.read_text().splitlines(keepends=True)
     channel = lines[0].split()[1]
     mixed, sensor = [], 0
     for k, line in enumerate(lines):

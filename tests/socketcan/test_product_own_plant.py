@@ -69,13 +69,15 @@ def _canplayer_plays(log: Path, frames: list[can.Message], vcan0: str, tmp_path:
     default buffer overflows after ~100 frames."""
     canplayer, candump = shutil.which("canplayer"), shutil.which("candump")
     assert canplayer and candump, "can-utils is needed (apt-get install can-utils)"
-    channel = log.read_text().split(maxsplit=2)[1]
+    lines = log.read_text().splitlines(keepends=True)[:PLAYED]
+    channel = lines[0].split(maxsplit=2)[1]
     wanted = frames[:PLAYED]
     head = tmp_path / "head.log"
-    head.write_text("".join(log.read_text().splitlines(keepends=True)[:PLAYED]))
+    head.write_text("".join(lines))
     seen = tmp_path / "played.log"
     with open(seen, "w") as sink:
-        dump = subprocess.Popen([candump, "-r", str(32 << 20), "-L", vcan0], stdout=sink, stderr=subprocess.PIPE, text=True)
+        dump = subprocess.Popen([candump, "-r", str(32 << 20), "-L", vcan0], stdout=sink,
+                                stderr=subprocess.PIPE, text=True)
         _until_listening(seen, vcan0)
         played = subprocess.run([canplayer, "-t", "-g", "1", "-I", str(head),
                                  f"{vcan0}={channel}"], capture_output=True, text=True, timeout=HIL_WAIT)
