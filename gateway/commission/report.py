@@ -231,6 +231,17 @@ def _figure(rows: int, cols: int, size):
     return plt, *plt.subplots(rows, cols, figsize=size)
 
 
+def _finish(plt, fig, axes, title: str, path: Path) -> Path:
+    """Grid on every axis, the title, and the figure saved to path and closed."""
+    for a_ in axes:
+        a_.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def _velocity_plot(r: CommissionResult, path: Path) -> Path:
     plt, fig, ax = _figure(2, 2, (13, 8.5))
     tests = [("before", r.velocity_before, "tab:blue")]
@@ -262,13 +273,7 @@ def _velocity_plot(r: CommissionResult, path: Path) -> Path:
     ax[1, 1].axhline(-3.0, color="0.6", lw=0.8)
     ax[1, 1].set(title="Frequency response from the steps", xlabel="Hz", ylabel="dB", ylim=(-30, 10))
     ax[1, 1].legend(loc="lower left", fontsize=8)
-    for a_ in ax.flat:
-        a_.grid(True, alpha=0.3)
-    fig.suptitle(f"node {r.node} {r.joint}: velocity loop")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, ax.flat, f"node {r.node} {r.joint}: velocity loop", path)
 
 
 def _position_plot(r: CommissionResult, path: Path) -> Path:
@@ -290,10 +295,4 @@ def _position_plot(r: CommissionResult, path: Path) -> Path:
         ax[1].axhline(level, color="0.7", lw=0.8)
     ax[1].set(title="Average normalised step (2 steps)", xlabel="ms after the step", ylabel="of the change")
     ax[1].legend(loc="lower right", fontsize=8)
-    for a_ in ax:
-        a_.grid(True, alpha=0.3)
-    fig.suptitle(f"node {r.node} {r.joint}: position loop (velocity feed-forward off)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, ax, f"node {r.node} {r.joint}: position loop (velocity feed-forward off)", path)

@@ -12,12 +12,11 @@ from pathlib import Path
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from gateway.recordings.msgtypes import SEAM_FRAME, seam_types
+from gateway.recordings.msgtypes import POSE_STAMPED, SEAM_FRAME, seam_types
 
 MSG_DIR = Path(__file__).with_name("msg")
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 DRIVE_STATUS = "hil_msgs/msg/DriveStatus"
