@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from robots import Pose
-from robots.yaml_text import compose, read_text
+from robots.yaml_text import Located, compose, read_text
 
 WIRE_LIMIT = 32.767e-3        # m: lateral/height travel as INTEGER16 in µm on the bus
 REFERENCES = ("tcp", "flange")
@@ -86,36 +86,10 @@ class SensorDescription:
 
 # ---- validation with line numbers -----------------------------------------------------------------------
 
-class _Node:
-    _loader = None
+class _Node(Located):
+    """A sensor description's entry, for one-line errors."""
 
-    def __init__(self, node: yaml.Node, where: str, source: str):
-        self.node, self.where, self.source = node, where, source
-
-    def fail(self, msg: str) -> SensorDescriptionError:
-        where = f" {self.where}:" if self.where else ""
-        return SensorDescriptionError(f"{self.source}:{self.node.start_mark.line + 1}:{where} {msg}")
-
-    def value(self):
-        if _Node._loader is None:
-            _Node._loader = yaml.SafeLoader("")
-        return _Node._loader.construct_object(self.node, deep=True)
-
-    def mapping(self, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict[str, "_Node"]:
-        if not isinstance(self.node, yaml.MappingNode):
-            raise self.fail(f"expected a mapping ({', '.join(allowed)})")
-        out = {}
-        for k, v in self.node.value:
-            name = _Node(k, self.where, self.source).value()
-            if name not in allowed:
-                raise _Node(k, self.where, self.source).fail(f"unknown key {name!r} (known: {', '.join(allowed)})")
-            if name in out:
-                raise _Node(k, self.where, self.source).fail(f"key {name!r} given twice")
-            out[name] = _Node(v, f"{self.where}.{name}" if self.where else name, self.source)
-        for r in required:
-            if r not in out:
-                raise self.fail(f"missing key {r!r}")
-        return out
+    error = SensorDescriptionError
 
     def number(self, unit: str, lo: float | None = None, hi: float | None = None, *,
                positive: bool = False) -> float:
@@ -132,7 +106,7 @@ class _Node:
     def numbers(self, n: int, unit: str) -> list[float]:
         if not isinstance(self.node, yaml.SequenceNode) or len(self.node.value) != n:
             raise self.fail(f"expected a list of {n} numbers in {unit}")
-        return [_Node(v, f"{self.where}[{i}]", self.source).number(unit) for i, v in enumerate(self.node.value)]
+        return [self.child(v, f"[{i}]").number(unit) for i, v in enumerate(self.node.value)]
 
     def integer(self, lo: int, hi: int) -> int:
         v = self.value()

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from robots.yaml_text import compose, read_text
+from robots.yaml_text import Located, compose, read_text
 
 from .errors import SeamDescriptionError
 from .msgtypes import JointType
@@ -167,58 +167,10 @@ class SeamDescription:
 
 # -- validation with line numbers ------------------------------------------------------------------
 
-class _Y:
-    """A YAML node (or a plain value from a dict) with where it is, for one-line errors."""
+class _Y(Located):
+    """A seam description's entry, for one-line errors."""
 
-    _loader = None
-
-    def __init__(self, node, where: str, source: str):
-        self.node, self.where, self.source = node, where, source
-
-    @property
-    def is_node(self) -> bool:
-        return isinstance(self.node, yaml.Node)
-
-    def fail(self, msg: str) -> SeamDescriptionError:
-        line = f":{self.node.start_mark.line + 1}" if self.is_node else ""
-        where = f" {self.where}:" if self.where else ""
-        return SeamDescriptionError(f"{self.source}{line}:{where} {msg}")
-
-    def value(self):
-        if not self.is_node:
-            return self.node
-        if _Y._loader is None:
-            _Y._loader = yaml.SafeLoader("")
-        return _Y._loader.construct_object(self.node, deep=True)
-
-    def child(self, node, name) -> "_Y":
-        where = f"{self.where}.{name}" if self.where and not str(name).startswith("[") else f"{self.where}{name}"
-        return _Y(node, where, self.source)
-
-    def mapping(self, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> dict[str, "_Y"]:
-        out = {}
-        if self.is_node:
-            if not isinstance(self.node, yaml.MappingNode):
-                raise self.fail(f"expected a mapping ({', '.join(allowed)})")
-            for k, v in self.node.value:
-                key = _Y(k, self.where, self.source)
-                name = key.value()
-                if name not in allowed:
-                    raise key.fail(f"unknown key {name!r} (known: {', '.join(allowed)})")
-                if name in out:
-                    raise key.fail(f"key {name!r} given twice")
-                out[name] = self.child(v, name)
-        else:
-            if not isinstance(self.node, dict):
-                raise self.fail(f"expected a mapping ({', '.join(allowed)})")
-            for name, v in self.node.items():
-                if name not in allowed:
-                    raise self.fail(f"unknown key {name!r} (known: {', '.join(allowed)})")
-                out[name] = self.child(v, name)
-        for r in required:
-            if r not in out:
-                raise self.fail(f"missing key {r!r}")
-        return out
+    error = SeamDescriptionError
 
     def get(self, key: str) -> "_Y | None":
         """The entry under key of a mapping (None if absent or not a mapping)."""
