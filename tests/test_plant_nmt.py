@@ -62,15 +62,20 @@ def test_heartbeat_state_bytes_and_pdos_through_every_state(rig):
     assert rig.read(3, 0x1000) == 0x00020192                # SDO again
 
 
+def holding_in_csp(rig, node: int) -> None:
+    """All nodes operational, ``node`` enabled in CSP holding where it is for five cycles; the frames so far taken."""
+    rig.start_operational()
+    rig.enable(node, 8)
+    rig.rpdo1(node, 0x0F, rig.read(node, 0x6064))
+    rig.sync(5)
+    rig.take()
+
+
 def test_reset_communication_keeps_the_drive_and_its_application_values(rig):
     rig.write(2, 0x1017, 0, 10)
     rig.write(2, 0x6065, 0, 123456)                         # application object
     rig.write(2, 0x6081, 0, 777777)
-    rig.start_operational()
-    rig.enable(2, 8)
-    rig.rpdo1(2, 0x0F, rig.read(2, 0x6064))
-    rig.sync(5)
-    rig.take()
+    holding_in_csp(rig, 2)
     frames = rig.nmt(nmt.RESET_COMMUNICATION, 2)
     assert [(f.cob_id, f.data) for f in frames] == [(0x702, b"\x00")]
     frames = rig.sync(30)
@@ -83,11 +88,7 @@ def test_reset_communication_keeps_the_drive_and_its_application_values(rig):
 def test_reset_node_is_a_power_cycle_of_the_drive(rig):
     factory = rig.read(2, 0x6065)
     rig.write(2, 0x6065, 0, factory // 2)
-    rig.start_operational()
-    rig.enable(2, 8)
-    rig.rpdo1(2, 0x0F, rig.read(2, 0x6064))
-    rig.sync(5)
-    rig.take()
+    holding_in_csp(rig, 2)
     frames = rig.nmt(nmt.RESET_NODE, 2)
     assert [(f.cob_id, f.data) for f in frames] == [(0x702, b"\x00")]
     assert rig.read(2, 0x6065) == factory
