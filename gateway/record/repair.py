@@ -14,14 +14,13 @@ Used by ``hil log repair run.mcap``. In a run folder the bag's metadata.yaml is 
 from __future__ import annotations
 
 import os
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
-from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
+
+from gateway.recordings.salvage import McapWalk
 
 from . import bagmeta
 from .errors import RecordError, RepairError
@@ -114,37 +113,12 @@ class _Salvaged:
 
 
 def _salvage(path: Path) -> _Salvaged:
-    size = path.stat().st_size
     s = _Salvaged(None, {}, {}, [], [], 0, "")
     with path.open("rb") as f:
-        reader = StreamReader(f, emit_chunks=True, record_size_limit=max(size, 1))
-        records = reader.records
-        while True:
-            start = f.tell()
-            try:
-                rec = next(records)
-            except StopIteration:
-                s.stop = "read up to the footer"
-                break
-            except (EndOfFile, RecordLengthLimitExceeded, struct.error):
-                s.stop = (f"cut inside a record at byte {start} of {size}" if start < size
-                          else f"ends after the last whole record, at byte {size}")
-                break
-            except (McapError, ValueError, UnicodeDecodeError) as err:
-                s.stop = f"damaged record at byte {start}: {err}"
-                break
-            if isinstance(rec, Chunk):
-                try:
-                    if rec.compression == "" and len(rec.data) != rec.uncompressed_size:
-                        raise EndOfFile()
-                    inner = breakup_chunk(rec, validate_crc=True)
-                except Exception:  # noqa: BLE001 - whatever fails inside a chunk loses that chunk only
-                    s.lost_chunks += 1
-                    continue
-                for r in inner:
-                    _take(r, s)
-            else:
-                _take(rec, s)
+        walk = McapWalk(f, path.stat().st_size)
+        for rec in walk:
+            _take(rec, s)
+    s.lost_chunks, s.stop = walk.lost_chunks, walk.stop
     return s
 
 

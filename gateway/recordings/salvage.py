@@ -6,6 +6,7 @@ the first record that is cut or fails its CRC, and say how far we got.
 """
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,47 +48,58 @@ def salvage_mcap(path: Path) -> SalvagedFile:
     schemas: dict[int, Schema] = {}
     raw_channels: dict[int, McapChannel] = {}
     size = path.stat().st_size
-    lost = 0
-    stop = "reached the end of the data"
     with path.open("rb") as f:
         head = f.read(8)
         if head != b"\x89MCAP0\r\n":
             raise RecordingError(f"{path}: not an MCAP file (its first bytes are not the MCAP magic)")
         f.seek(0)
-        reader = StreamReader(f, emit_chunks=True, record_size_limit=size)
-        records = reader.records
+        walk = McapWalk(f, size)
+        for record in walk:
+            _take(record, schemas, raw_channels, out, Message)
+    out.stop = stop = walk.stop
+    kept = sum(ch.msgcount for ch in out.channels.values())
+    out.note = (f"{path.name}: no MCAP footer (truncated, or left by a crash); salvaged {kept} messages on "
+                f"{len(out.channels)} channels with the mcap stream reader ({stop})")
+    return out
+
+
+class McapWalk:
+    """The records of an MCAP stream front to back, those inside chunks broken out, up to the first record that is
+    cut or damaged. Iterate it; then ``stop`` says where and why it ended, ``lost_chunks`` how many chunks were
+    left out (whatever fails inside a chunk, cut, CRC or decompression, loses that chunk only)."""
+
+    def __init__(self, f, size: int):
+        self.f, self.size = f, size
+        self.stop = ""
+        self.lost_chunks = 0
+
+    def __iter__(self):
+        f, size = self.f, self.size
+        records = StreamReader(f, emit_chunks=True, record_size_limit=max(size, 1)).records
         while True:
             start = f.tell()
             try:
                 record = next(records)
             except StopIteration:
-                stop = "read up to its footer"
-                break
-            except (EndOfFile, RecordLengthLimitExceeded):
+                self.stop = "read up to its footer"
+                return
+            except (EndOfFile, RecordLengthLimitExceeded, struct.error):
                 # a record longer than what is left of the file: the file was cut inside it
-                stop = (f"ends after the last complete record, at byte {start}" if start >= size
-                        else f"the file is cut inside a record starting at byte {start} of {size}")
-                break
+                self.stop = (f"ends after the last complete record, at byte {start}" if start >= size
+                             else f"the file is cut inside a record starting at byte {start} of {size}")
+                return
             except (McapError, ValueError, UnicodeDecodeError) as err:
-                stop = f"a damaged record at byte {start}: {err}"
-                break
+                self.stop = f"a damaged record at byte {start}: {err}"
+                return
             if isinstance(record, Chunk):
                 try:
                     inner = _chunk_records(record)
-                except Exception as err:  # noqa: BLE001
-                    # whatever fails inside a chunk (cut, CRC, decompression) loses that chunk only
-                    lost += 1
-                    stop = f"lost {lost} cut or damaged chunk{'s' if lost > 1 else ''} ({type(err).__name__})"
+                except Exception:  # noqa: BLE001
+                    self.lost_chunks += 1
                     continue
-                for r in inner:
-                    _take(r, schemas, raw_channels, out, Message)
+                yield from inner
             else:
-                _take(record, schemas, raw_channels, out, Message)
-    out.stop = stop
-    kept = sum(ch.msgcount for ch in out.channels.values())
-    out.note = (f"{path.name}: no MCAP footer (truncated, or left by a crash); salvaged {kept} messages on "
-                f"{len(out.channels)} channels with the mcap stream reader ({stop})")
-    return out
+                yield record
 
 
 def _chunk_records(chunk: Chunk):
