@@ -167,6 +167,7 @@ class Master:
         self._missed_run = 0
         self._wired = hasattr(self.bus, "advance")
         self._missed_sync = 0
+        self._pending = None               # (compute s, deadline): a cycle out, its feedback not yet in
         self._tx = FrameSender(self.bus)
         # the in-process virtual bus hands over what it holds in one call (no receive filters are set here)
         self._take_all = getattr(self.bus, "take_all", None)
@@ -504,6 +505,11 @@ class Master:
         nodes; None holds. ``torque_ff``: link N·m added by the drives (0x60B2). ``raw``: increments/‰ as sent.
         While a stop is in progress the drives get quick stop and the targets are ignored.
         """
+        self.cycle_out(targets, torque_ff, raw=raw)
+        return self.cycle_in()
+
+    def cycle_out(self, targets=None, torque_ff=None, *, raw=None) -> None:
+        """The first half of ``cycle``: set-points out and SYNC (``cycle`` tells the arguments)."""
         if targets is not None and not self.stopping:
             values = targets.tolist() if hasattr(targets, "tolist") else list(targets)
             if self._torque_mode:
@@ -520,11 +526,22 @@ class Master:
             for a, x in zip(self._order, values):
                 r = int(round(x / a.torque_per_mille))              # _clamp16, inline
                 a.torque_offset = -32768 if r < -32768 else (32767 if r > 32767 else r)
-        fb = self._exchange()
+        self._send_cycle()
+
+    def cycle_in(self) -> Feedback:
+        """The second half of ``cycle``: this cycle's feedback (TPDO), once every drive's is in or its deadline
+        passed. Between the two halves the caller may work (the next cycle's command) while the drives do theirs."""
+        fb = self._finish_cycle()
         self._watch()
         return fb
 
     def _exchange(self, send_rpdos: bool = True) -> Feedback:
+        self._send_cycle(send_rpdos)
+        return self._finish_cycle()
+
+    def _send_cycle(self, send_rpdos: bool = True) -> None:
+        if self._pending is not None:
+            raise MasterError("cycle_out() twice without cycle_in(): the last cycle's feedback was not taken")
         cfg = self.config
         T = cfg.cycle
         t_start = time.perf_counter()
@@ -561,7 +578,15 @@ class Master:
             self.t = self.cycles * T
             self.send(SYNC_COB_ID, b"", self.t)
             deadline_wall = time.monotonic() + cfg.tpdo_timeout
-        compute = time.perf_counter() - t_start
+        self._pending = (time.perf_counter() - t_start, deadline_wall)
+
+    def _finish_cycle(self) -> Feedback:
+        if self._pending is None:
+            raise MasterError("cycle_in() without cycle_out()")
+        compute, deadline_wall = self._pending
+        self._pending = None
+        cfg = self.config
+        T = cfg.cycle
         late = self._collect(deadline_wall)
         t_collect = time.perf_counter()
         self.stats.cycles += 1
