@@ -127,7 +127,15 @@ class SeamTracker:
     # ---- inputs -------------------------------------------------------------------------------------------
     def observe(self, t: float, pose: robots.Pose, cmd) -> None:
         """After a cycle: the controller's estimate of the TCP pose at time t (master clock), and the
-        command that cycle carried (its path distance and the correction the runner applied)."""
+        command that cycle carried (its path distance and the correction the runner applied): ``sent`` and
+        ``measured`` in one call, for a loop that has the cycle's feedback before it computes the next command."""
+        self.sent(t, cmd)
+        self.measured(t, pose)
+
+    def sent(self, t: float, cmd) -> None:
+        """The command that went out with the SYNC at time t: what the next ``correction`` continues from. A loop
+        that computes the next command while the drives step this one gives it here, before ``correction``,
+        and the cycle's pose (``measured``) once the feedback is in."""
         # The runner counts path distance along what it commands: a correction carried into the moves after a
         # seam (the retract starts from the corrected pose) makes its count differ from the nominal path's.
         # Each Cartesian move re-anchors the count on the nominal path once, where it starts.
@@ -143,6 +151,10 @@ class SeamTracker:
         self._tracked = bool(cmd.arc_on) and cmd.kind in ("MOVL", "MOVC") and not cmd.done
         # corrections are computed where the runner applies them: arc-on moves and the run-in to them
         self._arc = (bool(cmd.arc_on) or bool(getattr(cmd, "tracked", False))) and not cmd.done
+
+    def measured(self, t: float, pose: robots.Pose) -> None:
+        """The TCP pose estimate at time t, the time of the last ``sent`` command (its path distance goes with it)."""
+        d = self._d_last
         self.history.add(t, pose, d)
         self.queue.prune(d - (self.config.queue.window + self.config.queue.bridge + 0.01))
 
