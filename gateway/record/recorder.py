@@ -238,6 +238,9 @@ class RunRecorder:
     def wait_ready(self) -> None:
         """Opened in the constructor: nothing to wait for (RecorderProcess opens its record in the writer)."""
 
+    def spare(self) -> None:
+        """Nothing is left for later here (RecorderProcess packs a cycle's sample when the rig has time)."""
+
     # --- the tap ---------------------------------------------------------------------------------------------
     def can_frame(self, msg: can.Message, rx: bool) -> None:
         """A frame the master sent (rx=False) or received (rx=True), stamped on the run's clock.
@@ -320,6 +323,60 @@ class RunRecorder:
         if t >= self._segment_due:
             self._roll_segment()
             self._segment_due = t + self.segment_seconds
+
+    @property
+    def cycles_started(self) -> bool:
+        """Whether the first cycle is in (``add_cycles`` takes the rest)."""
+        return self._layout is not None
+
+    def add_cycles(self, cols: dict, counts) -> None:
+        """Several cycles at once, as ``cycle`` of each in order (a writer process's batch): ``cols`` maps column
+        names (those of ``cycle``'s sample, tcp_cmd/tcp_act as p_/R_ arrays) to arrays of K rows, ``counts``
+        is (K, 3): each cycle's logged (frames, bits, worst-case bits). The first cycle of a record goes
+        through ``cycle``. The chunk or segment that falls due in the block is written after the block."""
+        if self.closed:
+            raise RecordError("recorder: add_cycles() after close()")
+        t = cols["t"]
+        K = len(t)
+        if K == 0:
+            return
+        if self._layout is None:
+            raise RecordError("recorder: add_cycles() before the first cycle()")
+        if not (t[0] > self._t_last and (K == 1 or bool(np.all(np.diff(t) > 0)))):
+            bad = int(np.argmax(np.diff(np.concatenate([[self._t_last], t])) <= 0))
+            before = self._t_last if bad == 0 else float(t[bad - 1])
+            raise RecordError(f"cycle sample at t={float(t[bad])!r} s: not after the previous cycle at "
+                              f"t={before!r} s")
+        for name, has in (("qd_cmd", self._has_qd), ("tau_cmd", self._has_tau), ("error_code", self._has_code)):
+            if (name in cols) != has:
+                raise RecordError(f"cycle sample at t={float(t[0])} s: qd_cmd, tau_cmd and error_code must be "
+                                  "given in every cycle or in none (as in the first cycle)")
+        c = self._c
+        wall = time.perf_counter() - self._wall0
+        done = 0
+        while done < K:                          # a block of rows at a time: Columns grows by whole blocks
+            k = c.next_row()
+            m = min(K - done, c.block - k)
+            rows = slice(done, done + m)
+            try:
+                for name, values in cols.items():
+                    getattr(c, name)[k:k + m] = values[rows]
+                c.wall[k:k + m] = wall
+                c.frames[k:k + m] = counts[rows, 0]
+                c.bus_bits[k:k + m] = counts[rows, 1]
+                c.bus_bits_worst[k:k + m] = counts[rows, 2]
+            except (TypeError, ValueError) as err:
+                raise RecordError(f"cycle sample at t={float(t[done])} s: {err}") from None
+            c.n += m
+            done += m
+        self._t_last = t_last = float(t[-1])
+        self.canlog.mark(t_last)
+        if t_last >= self._chunk_due:
+            self._write_chunk()
+            self._chunk_due = t_last + self.chunk_seconds
+        if t_last >= self._segment_due:
+            self._roll_segment()
+            self._segment_due = t_last + self.segment_seconds
 
     # --- sparse inputs ---------------------------------------------------------------------------------------
     def seam_frame(self, t: float, frame) -> None:
