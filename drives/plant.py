@@ -263,15 +263,20 @@ class Plant:
 
     def _run(self) -> None:
         try:
-            while not self._stop.is_set():
-                if self.synced and self.clock_mode == "sync":
-                    timeout = 0.02 if not self.sync_loss else min(0.02, self.cycle)
-                else:
-                    timeout = max(0.0, self._next_tick - time.monotonic())
-                self.pump(timeout)
-                self._check_sync_loss()
+            self.serve_until()
         except BaseException as exc:     # kept for the owner: a dead plant must not go unnoticed
             self.error = exc
+
+    def serve_until(self, done=lambda: False) -> None:
+        """Pump the bus (waiting for frames, ticking on the wall clock where no SYNC drives the plant) until
+        ``close()`` or ``done()``: the loop of the plant's thread, or of a process that is only the plant."""
+        while not self._stop.is_set() and not done():
+            if self.synced and self.clock_mode == "sync":
+                timeout = 0.02 if not self.sync_loss else min(0.02, self.cycle)
+            else:
+                timeout = max(0.0, self._next_tick - time.monotonic())
+            self.pump(timeout)
+            self._check_sync_loss()
 
     def _nmt_hook(self, drive: ServoDrive, inner):
         def hook(old, new, command):

@@ -32,7 +32,7 @@ def cmd_run(args) -> int:
     options = RunOptions(program=program, robot=args.robot, bag=bag, bag_topic=args.bag_topic, bus=args.bus,
                          cycle=args.cycle, faults=tuple(args.fault or ()),
                          sensor=Path(args.sensor) if args.sensor else None,
-                         realtime=args.realtime, out=out, plant="none" if args.no_plant else "auto",
+                         realtime=args.realtime, out=out, plant="none" if args.no_plant else args.plant,
                          tracking=args.tracking, sync=args.sync, feedforward=not args.no_feedforward,
                          progress=not args.quiet, nodes=args.nodes,
                          log=(lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr)))
@@ -171,8 +171,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cycle", type=duration, default=1e-3, help="communication cycle (default 1ms)")
     r.add_argument("--realtime", action="store_true", help="pace SYNC by the wall clock (default lockstep)")
     r.add_argument("--out", help="run folder (default runs/PROGRAM-TIME)")
-    r.add_argument("--no-plant", action="store_true",
-                   help="controller only: the drives are served elsewhere (e.g. `hil drives` on vcan0)")
+    where = r.add_mutually_exclusive_group()
+    where.add_argument("--no-plant", action="store_true",
+                       help="controller only: the drives are served elsewhere (e.g. `hil drives` on vcan0)")
+    where.add_argument("--plant", choices=("auto", "process", "inprocess"), default="auto",
+                       help="where the drives run: a process of their own (default on two cores or more; on the "
+                            "virtual bus forked off the run, writing the record too), or this one (a debugger)")
     r.add_argument("--nodes", type=node_list, default=(1, 2, 3, 4, 5, 6), help="drive node ids (default 1-6)")
     r.add_argument("--tracking", choices=("queue", "naive", "off"), default="queue",
                    help="seam tracking: queued by path position (default), applied at capture time, or off")

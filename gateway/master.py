@@ -456,6 +456,13 @@ class Master:
             axis.seen = False
         # a first SYNC with no set-points: the answers give the positions to hold
         self._exchange(send_rpdos=False)
+        if self.config.realtime:
+            # a drive just started may answer its first SYNC late (a forked plant's first cycle copies its
+            # memory): wait for it as in lockstep; the cycles of the program have their deadline
+            end = time.monotonic() + self.config.tpdo_timeout
+            while not all(a.seen for a in self._order) and time.monotonic() < end:
+                self._receive(0.01)
+            self.stats.missed_cycles = self._missed_run = 0
         for axis in self._order:
             if not axis.seen:
                 raise MasterError(f"node {axis.node}: no TPDO1 after the first SYNC (is it OPERATIONAL?)")

@@ -1,9 +1,9 @@
 """Putting plant, controller and recorder on one bus: the main job behind `hil run`.
 
-One run: a weld program on a robot, the drives (in this process, cooperatively pumped in lockstep; in their own
-process on a real SocketCAN bus; or someone else's), the master streaming CSP set-points with model-based
-feed-forward, optionally a seam sensor on the bus and the tracker closing the loop, everything the master's side
-sent and received recorded into a run folder.
+One run: a weld program on a robot, the drives (on the virtual bus forked into a process of their own on the
+second core, or in this process, cooperatively pumped; in their own process on a real SocketCAN bus; or someone
+else's), the master streaming CSP set-points with model-based feed-forward, optionally a seam sensor on the bus
+and the tracker closing the loop, everything the master's side sent and received recorded into a run folder.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from gateway.faults import parse as parse_fault
 from gateway.feedforward import FeedForward
 from gateway.master import Master, MasterConfig, MasterError
 from gateway.motion import RUN_PROGRAM, load_program
+from gateway.plant_fork import ForkedPlant
 from gateway.protocol.cia402 import Mode
 
 
@@ -38,6 +39,34 @@ class RigError(RuntimeError):
     """A run that cannot start or go on; one line."""
 
 
+def plant_mode(asked: str, spec: BusSpec) -> str:
+    """Where a run's plant goes: "fork" (the virtual bus: built here, served by a forked child over a process
+    link), "inprocess", "process" (`hil drives` on a shared bus) or "none". "auto" forks where that can help (fork
+    exists and this process may use two cores), else keeps the plant in this process."""
+    virtual = spec.interface == "virtual"
+    if asked == "auto":
+        if not virtual:
+            return "process"
+        return "fork" if _can_fork() else "inprocess"
+    if asked == "process" and virtual:
+        if not hasattr(os, "fork"):
+            raise RigError("plant process: a virtual bus's plant is forked, and this system has no fork "
+                           "(use --plant inprocess)")
+        return "fork"
+    if asked not in ("inprocess", "process", "none"):
+        raise RigError(f"plant {asked!r}: expected auto, inprocess, process or none")
+    return asked
+
+
+def _can_fork() -> bool:
+    if not hasattr(os, "fork"):
+        return False
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except AttributeError:
+        return (os.cpu_count() or 1) >= 2
+
+
 @dataclass(frozen=True)
 class RunOptions:
     program: Path = RUN_PROGRAM
@@ -48,7 +77,7 @@ class RunOptions:
     cycle: float = 1e-3
     realtime: bool = False
     out: Path | None = None             # run folder; None: runs/<program>-<time>
-    plant: str = "auto"                 # "auto": in-process on virtual, own process elsewhere; "none": external
+    plant: str = "auto"                 # "auto": own process (virtual: forked, see plant_mode); "inprocess"; "none"
     tracking: str = "queue"             # "queue" | "naive" | "off"
     sync: str = "path"                  # MotionRunner sync mode
     feedforward: bool = True            # torque feed-forward and gear-deflection compensation
@@ -109,26 +138,36 @@ class Rig:
     # ---- set-up -------------------------------------------------------------------------------------------
     def _start_plant(self) -> None:
         opt = self.options
-        mode = opt.plant
-        if mode == "auto":
-            mode = "inprocess" if self.spec.interface == "virtual" else "process"
+        mode = plant_mode(opt.plant, self.spec)
         faults = [parse_fault(f) for f in opt.faults]
         drops = [f for f in faults if isinstance(f, Drop)]
         collisions = [f for f in faults if isinstance(f, Collide)]
-        if mode == "inprocess":
+        if mode in ("inprocess", "fork"):
             from drives.plant import Plant
-            bus = self.spec
+            link = None
+            if mode == "fork":
+                from gateway import link_bus
+                run_end, plant_end = link_bus.pair()
+                # in real time a SYNC comes each period: the plant's wait sleeps rather than spin through it
+                bus = link = link_bus.LinkBus(plant_end, channel=self.spec.channel,
+                                              spin=0.0 if opt.realtime else link_bus.SPIN)
+            else:
+                bus = self.spec
             if drops:
-                bus = self._plant_bus = FaultyBus(open_bus(self.spec, wire_clock="wall" if opt.realtime else "sim"),
-                                                  drops)
-            self.plant = Plant(bus, opt.nodes, self.robot, threaded=opt.realtime)
+                inner = link if link is not None else open_bus(self.spec, wire_clock="wall" if opt.realtime else "sim")
+                bus = FaultyBus(inner, drops)
+            plant = Plant(bus, opt.nodes, self.robot, threaded=opt.realtime and link is None)
             if drops:
-                plant = self.plant
-                self._plant_bus.clock = lambda: plant.sync_time if plant.synced else None
+                bus.clock = lambda: plant.sync_time if plant.synced else None
+                if link is None:
+                    self._plant_bus = bus
             if collisions:
-                self.plant.peripherals.append(Collisions(collisions))
-            self.plant.start()
+                plant.peripherals.append(Collisions(collisions))
+            self.plant = plant.start()
             self._attach_sensor()
+            if link is not None:
+                # built here as an in-process one, then served by a child on the second core
+                self.plant = ForkedPlant(plant, link, run_end, channel=self.spec.channel)
         elif faults:
             raise RigError("fault injection needs the plant in this process (a virtual bus)")
         elif mode == "process":
@@ -143,8 +182,6 @@ class Rig:
                 self.plant_process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out,
                                                       stderr=subprocess.STDOUT, text=True)
             self._wait_plant_serving()
-        elif mode != "none":
-            raise RigError(f"plant {opt.plant!r}: expected auto, inprocess, process or none")
 
     def _wait_plant_serving(self) -> None:
         """Until the plant process says it serves: its drives are on the bus only then, and a master's NMT
@@ -192,7 +229,10 @@ class Rig:
 
     def _stop_plant(self) -> None:
         if self.plant is not None:
-            self.plant.close()
+            ended_before = isinstance(self.plant, ForkedPlant) and self.plant.exit_code is not None
+            code = self.plant.close()
+            if code and not ended_before:
+                self._event(f"the plant process ended with exit {code}")
             self.plant = None
         if self._plant_bus is not None:
             self._plant_bus.shutdown()
@@ -232,8 +272,9 @@ class Rig:
         try:
             self.runner = MotionRunner(self.robot, self.program, opt.cycle, RunnerOptions(sync=opt.sync))
             self._prepare_tracking()
-            self._open_recorder()
+            # the plant first: a forked plant must not hold the record writer's pipes open
             self._start_plant()
+            self._open_recorder()
             if self.recorder is not None:
                 self.recorder.wait_ready()           # its refusal (the folder exists, ...) before the bus work
             if self.seam is not None and self.sensor is None:
@@ -246,7 +287,8 @@ class Rig:
                                bitrate=self.spec.bitrate or 1_000_000)
             pump = self.plant.pump if self.plant is not None and not self.plant.threaded else None
             rec = self.recorder
-            self.master = Master(self.spec, cfg, robot=self.robot, pump=pump, log=self._event,
+            bus = self.plant.link if isinstance(self.plant, ForkedPlant) else self.spec
+            self.master = Master(bus, cfg, robot=self.robot, pump=pump, log=self._event,
                                  tap=rec.can_frame if rec is not None else None,
                                  tap_many=rec.can_frames if rec is not None else None)
             master = self.master
@@ -276,6 +318,8 @@ class Rig:
             stop_reason = str(exc)
             self._event(f"stop: {stop_reason}")
         finally:
+            if isinstance(self.plant, ForkedPlant) and self.plant.poll() is not None:
+                self._event(f"the plant process ended with exit {self.plant.exit_code} during the run")
             wall = time.perf_counter() - wall0
             sim = self.master.t if self.master is not None else 0.0
             cycles = self.master.cycles if self.master is not None else 0
@@ -294,8 +338,11 @@ class Rig:
             return
         if opt.record_process:
             from gateway.record.writer_process import RecorderProcess
+            # a forked plant's process writes the record in its waits; otherwise a writer process of its own
+            host = self.plant if isinstance(self.plant, ForkedPlant) else None
             self.recorder = RecorderProcess(Path(opt.out), robot=self.robot_name, nodes=opt.nodes,
-                                            channel=self.spec.channel, bitrate=self.spec.bitrate or 1_000_000)
+                                            channel=self.spec.channel, bitrate=self.spec.bitrate or 1_000_000,
+                                            host=host, batch_cycles=10 if host else 50)
             return
         from gateway.record import RunRecorder
         self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel,
@@ -326,30 +373,47 @@ class Rig:
         if rec is not None and self.seam is not None and self.seam.track.truth is not None:
             rec.seam_truth(self.seam.track.truth.world)
         progress = _Progress(opt.progress)
+        forked = self.plant if isinstance(self.plant, ForkedPlant) else None
+        state_timeout = master.config.tpdo_timeout
         tail = 0
         moves_seen = 0
         due = None            # the command the drives are to have reached at this cycle's SYNC (sent last cycle)
+        cmd = runner.step(tracker.correction() if tracker is not None else None)
+        target, tau_ff = ff.compute(cmd.q, cmd.qd, cmd.qdd)
+        tau_link = ff.tau
         while True:
-            correction = tracker.correction() if tracker is not None else None
-            cmd = runner.step(correction)
-            target, tau_ff = ff.compute(cmd.q, cmd.qd, cmd.qdd)
-            fb = master.cycle(target, tau_ff)
+            master.cycle_out(target, tau_ff)
+            if rec is not None:
+                rec.spare()
+            # the next cycle's command while the drives step this one (in their process, or in cycle_in): it
+            # needs the command just sent, not this cycle's feedback (its pose and seam frames come a cycle later)
+            correction = None
+            if tracker is not None:
+                tracker.sent(master.t, cmd)
+                correction = tracker.correction()
+            nxt = runner.step(correction)
+            nxt_target, nxt_tau_ff = ff.compute(nxt.q, nxt.qd, nxt.qdd)
+            fb = master.cycle_in()
             if tracker is not None:
                 # the sensor is on the real arm: its pose from the encoders less the model's gear wind-up
-                tracker.observe(fb.t, tcp_from_encoders(tool_kin, fb.position, ff.tau, stiffness), cmd)
+                tracker.measured(fb.t, tcp_from_encoders(tool_kin, fb.position, tau_link, stiffness))
                 frames = decoder.take()
                 tracker.add_frames(frames)
                 if rec is not None:
                     for frame in frames:
                         rec.seam_frame(fb.t, frame)
-                if tracker.stop_reason and not cmd.stopping and not cmd.done:
+                if tracker.stop_reason and not nxt.stopping and not nxt.done:
                     self._event(f"stop: {tracker.stop_reason}")
                     runner.stop(tracker.stop_reason)
             if master.stopping:
                 runner.stop(master.stop_reason)
                 master.finish_stop()
                 break
-            q_act = self.plant.q if self.plant is not None else ff.link_estimate(fb.position, fb.torque)
+            if forked is not None:
+                state = forked.state_at(fb.t, 0.0 if opt.realtime else state_timeout)
+                q_act = forked.q if state is None else np.array(state.q)
+            else:
+                q_act = self.plant.q if self.plant is not None else ff.link_estimate(fb.position, fb.torque)
             if opt.observer is not None:
                 opt.observer(cmd, fb, q_act)
             if rec is not None:
@@ -369,6 +433,7 @@ class Rig:
                 tail += 1
                 if tail >= opt.extra_cycles:      # held at rest a while: settled, last frames in
                     break
+            cmd, target, tau_ff, tau_link = nxt, nxt_target, nxt_tau_ff, ff.tau
         progress.close()
         if rec is not None:
             for move in runner.moves[moves_seen:]:

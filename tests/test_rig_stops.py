@@ -15,6 +15,7 @@ def run(tmp_path, body: str, **options):
     path = tmp_path / "p.yaml"
     path.write_text(HEAD + body)
     speeds = []
+    options.setdefault("plant", "inprocess")          # the checks read the drives' own states at the end
     rig = Rig(RunOptions(program=path, out=None, extra_cycles=200,
                          observer=lambda cmd, fb, q: speeds.append(np.abs(rig.plant.qd).max()), **options))
     result = rig.run()

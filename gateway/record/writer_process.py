@@ -193,6 +193,10 @@ class RecorderProcess:
         if line is None and self._end.alive():
             self._end.abandon()
             raise RecordError(f"{self.folder}: the record writer did not finish within {CLOSE_WAIT:g} s")
+        if line is None and self._ready and isinstance(self._end, _Hosted):
+            # the plant's process died with the record open (a kill, a crash in an FMU): what it wrote is kept
+            return _closed_after(self.folder, summary, f"the record writer (the plant's process, "
+                                                       f"{self._end.gone()}) died before it closed the record")
         raise RecordError(_error_text(line) or self._end.reason() or
                           f"{self.folder}: the record writer ended before it closed the record ({self._end.gone()})")
 
@@ -320,6 +324,23 @@ class _Hosted:
 
     def abandon(self) -> None:
         self.finish()
+
+
+def _closed_after(folder: Path, summary: dict | None, what: str) -> Path:
+    """Close a record its writer left open: each cut run*.mcap repaired (whole chunks kept), the report made
+    from what is there, ``what`` among its events. The cycles after the last whole chunk are lost."""
+    from gateway.report import rebuild_report
+    from .repair import is_complete, repair_mcap
+    try:
+        for path in sorted(folder.glob("run*.mcap")):
+            if not is_complete(path):
+                repair_mcap(path)
+        summary = dict(summary or {})
+        summary["events"] = list(summary.get("events", [])) + [(summary.get("sim_time", 0.0), what)]
+        rebuild_report(folder, summary)
+    except RecordError as err:
+        raise RecordError(f"{folder}: {what}; repairing it failed: {err}") from None
+    return folder
 
 
 def _widen_pipe(fd: int) -> None:
