@@ -6,8 +6,9 @@ Sections (all by default; `--only a,b`):
           work without physics (six bare CiA 301 devices answering SYNC)
   sdo     expedited SDO upload round trip: our drive vs canopen's LocalNode serving the same object
   ik      the controller's per-cycle IK (analytic OPW, seeded) vs a damped least-squares IK on pinocchio
-  stack   the shipped weld program, 6 axes at 1 ms lockstep, plant + master + motion + recording, vs the same
-          run without recording, and with the record written in the run's thread; peak memory
+  stack   the shipped weld program, 6 axes at 1 ms lockstep, plant + master + motion + recording, as `hil run`
+          places them (the plant forked onto the second core, writing the record in its waits) vs the plant in
+          the run's process; each without recording; the shipped run with tracking; peak memory
   jitter  real-time SYNC pacing: our master's SYNC vs canopen's SYNC producer, 1 ms, same duration
   sync    path deviation of the 6-DoF phase-synchronised MOVL vs the 1-DoF path mode on the same random moves
 The machine is shared by whatever else runs: run it on a quiet machine and read the figures side by side.
@@ -182,36 +183,46 @@ def bench_ik(rows, quick):
 
 # ---- stack ------------------------------------------------------------------------------------------------------
 def bench_stack(rows, quick, out_dir: Path):
-    from gateway.rig import Rig, RunOptions
+    from gateway.rig import Rig, RunOptions, plant_mode
+    from gateway.bus import BusSpec
     from gateway.motion import RUN_PROGRAM
     from gateway.tracking import DEFAULT_RECORDING
+    where = plant_mode("auto", BusSpec.parse("virtual:rig0"))
+    ours = "plant forked" if where == "fork" else "plant in the run's process (one core: nothing to fork onto)"
     runs = {}
-    for label, bag, out, own in (("tracked, recorded", DEFAULT_RECORDING, out_dir / "bench-tracked", True),
-                                 ("recorded", None, out_dir / "bench-recorded", True),
-                                 ("recorded inline", None, out_dir / "bench-inline", False),
-                                 ("bare", None, None, True)):
-        result = Rig(RunOptions(program=RUN_PROGRAM, bag=bag, out=out, extra_cycles=50, record_process=own)).run()
+    # each pair measured one after the other: this machine's speed drifts by ±15 % over minutes
+    for label, bag, out, plant in (("recorded", None, out_dir / "bench-recorded", "auto"),
+                                   ("recorded in process", None, out_dir / "bench-inprocess", "inprocess"),
+                                   ("bare", None, None, "auto"),
+                                   ("bare in process", None, None, "inprocess"),
+                                   ("tracked, recorded", DEFAULT_RECORDING, out_dir / "bench-tracked", "auto"),
+                                   ("tracked in process", DEFAULT_RECORDING, out_dir / "bench-tracked-inprocess",
+                                    "inprocess")):
+        result = Rig(RunOptions(program=RUN_PROGRAM, bag=bag, out=out, extra_cycles=50, plant=plant)).run()
         if result.stop_reason:
             raise RuntimeError(f"bench stack run ({label}) stopped: {result.stop_reason}")
         runs[label] = result
     per_cycle = {k: r.cycle_wall_time / r.cycles * 1e6 for k, r in runs.items()}
-    _row(rows, "stack", "the weld, 6 axes at 1 ms lockstep: plant + master + motion + recording, real-time factor "
-                        "over the cycles", runs["recorded"].realtime_factor, "×", runs["bare"].realtime_factor,
-         "the same without recording")
-    _row(rows, "stack", "the same, wall time per cycle", per_cycle["recorded"], "µs", per_cycle["bare"],
-         "without recording")
-    _row(rows, "stack", "the record written by its own process (the second core), wall time per cycle",
-         per_cycle["recorded"], "µs", per_cycle["recorded inline"], "written in the run's own thread")
+    rtf = {k: r.realtime_factor for k, r in runs.items()}
+    _row(rows, "stack", f"the weld, 6 axes at 1 ms lockstep: plant + master + motion + recording ({ours}), "
+                        "real-time factor over the cycles", rtf["recorded"], "×", rtf["recorded in process"],
+         "the plant in the run's process, the record by a writer process")
+    _row(rows, "stack", "the same, wall time per cycle", per_cycle["recorded"], "µs", per_cycle["recorded in process"],
+         "the plant in the run's process")
+    _row(rows, "stack", "the same without recording, wall time per cycle", per_cycle["bare"], "µs",
+         per_cycle["bare in process"], "the plant in the run's process")
+    _row(rows, "stack", "what recording costs a cycle", per_cycle["recorded"] - per_cycle["bare"], "µs",
+         per_cycle["recorded in process"] - per_cycle["bare in process"], "with the plant in the run's process")
     _row(rows, "stack", "`hil run` as shipped: + seam sensor on the bus + tracking, real-time factor",
-         runs["tracked, recorded"].realtime_factor, "×", runs["recorded"].realtime_factor, "without tracking")
+         rtf["tracked, recorded"], "×", rtf["tracked in process"], "the plant in the run's process")
     _row(rows, "stack", "`hil run` as shipped, wall time per cycle", per_cycle["tracked, recorded"], "µs",
-         per_cycle["recorded"], "without tracking")
+         per_cycle["tracked in process"], "the plant in the run's process")
     rec = runs["tracked, recorded"]
     _row(rows, "stack", "`hil run` as shipped: boot and report around the cycles", rec.wall_time - rec.cycle_wall_time,
          "s", None, "")
-    _row(rows, "stack", "peak memory of the process (max RSS)", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    _row(rows, "stack", "peak memory of the run's process (max RSS)", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
          / 1024.0, "MiB", None, "")
-    _row(rows, "stack", "peak memory of the record writer process (max RSS)",
+    _row(rows, "stack", "peak memory of its child processes (the plant's with the record; writer processes)",
          resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, "MiB", None, "")
 
 

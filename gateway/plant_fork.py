@@ -37,7 +37,7 @@ class StatePublisher:
         self.link = link
 
     def on_sync(self, counter, plant) -> None:
-        self.link.send_state(plant.sync_time, plant._q.tolist(), plant._v.tolist())
+        self.link.send_state(plant.sync_time, plant.q.tolist(), plant.qd.tolist())
 
     def on_cycle(self, plant) -> None:
         pass
@@ -97,9 +97,6 @@ class ForkedPlant:
         return self.exit_code
 
     # ---- the plant's true state, as Plant.q / Plant.qd ----------------------------------------------------
-    def state(self) -> PlantState | None:
-        return self.link.state_received
-
     @property
     def q(self) -> np.ndarray:
         s = self.link.state_received

@@ -114,6 +114,18 @@ class Kinematics:
         """TCP pose in the base frame (m)."""
         return Pose.from_se3(self._frame(q, self._tcp))
 
+    def fk_many(self, qs) -> tuple[np.ndarray, np.ndarray]:
+        """The TCP's positions (K, 3) and rotations (K, 3, 3) for K joint vectors (K, n), without a Pose each."""
+        qs = np.asarray(qs, dtype=float)
+        p, R = np.empty((len(qs), 3)), np.empty((len(qs), 3, 3))
+        model, data, tcp = self.model, self.data, self._tcp
+        for k, q in enumerate(qs):
+            pin.forwardKinematics(model, data, q)
+            m = pin.updateFramePlacement(model, data, tcp)
+            p[k] = m.translation
+            R[k] = m.rotation
+        return p, R
+
     def fk_flange(self, q) -> Pose:
         return Pose.from_se3(self._frame(q, self._flange))
 

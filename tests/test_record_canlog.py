@@ -144,3 +144,20 @@ def test_wall_clock_boot_frames_come_before_the_run_clock_cycles(tmp_path):
     assert got[:3] == pytest.approx([now, now + 0.01, now + 0.02], abs=1e-6)
     assert got[3:] == pytest.approx([epoch, epoch + 0.001, epoch + 0.002], abs=1e-6)
     assert log.clamped == 0
+
+
+def test_flagged_rows_log_as_the_frames_they_stand_for(tmp_path):
+    msgs = [(can.Message(timestamp=0.001, arbitration_id=0x201, is_extended_id=False, data=bytes(range(8))), False),
+            (can.Message(timestamp=0.001, arbitration_id=0x080, is_extended_id=False, data=b""), False),
+            (can.Message(timestamp=0.001, arbitration_id=0x181, is_extended_id=False, data=b"\x37\x12"), True),
+            (can.Message(timestamp=0.002, arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b"\x01"), True)]
+    one, rows = CanLog(tmp_path / "a.log", epoch_us=0), CanLog(tmp_path / "b.log", epoch_us=0)
+    for msg, rx in msgs:
+        one.frame(msg, rx)
+    EXT, RX = 1, 2
+    rows.frames_flagged([(m.timestamp, m.arbitration_id, (EXT if m.is_extended_id else 0) | (RX if rx else 0), m.dlc,
+                          bytes(m.data).ljust(8, b"\0")) for m, rx in msgs], EXT, RX)
+    assert rows.take_cycle_counts() == one.take_cycle_counts()
+    one.close()
+    rows.close()
+    assert (tmp_path / "b.log").read_text() == (tmp_path / "a.log").read_text()

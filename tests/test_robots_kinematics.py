@@ -245,3 +245,11 @@ def test_pose_algebra():
         a.p = np.zeros(3)
     with pytest.raises(robots.RobotError, match="not a rotation matrix"):
         robots.Pose([0, 0, 0], np.diag([1.0, 1.0, -1.0]))
+
+
+def test_fk_many_is_fk_of_each(robot, kin):
+    qs = random_q(robot, 20, seed=7)
+    p, R = kin.fk_many(qs)
+    for k, q in enumerate(qs):
+        pose = kin.fk(q)
+        assert np.array_equal(p[k], pose.p) and np.array_equal(R[k], pose.R)

@@ -118,6 +118,28 @@ class CanLog:
         self.cycle_bits += bits
         self.cycle_bits_worst += worst
 
+    def frames_flagged(self, rows, ext_bit: int, rx_bit: int) -> None:
+        """``frame`` for classic data frames given as (timestamp, identifier, flags, dlc, data) rows, in order:
+        ``flags & ext_bit`` marks a 29-bit identifier, ``flags & rx_bit`` a received frame (a writer process's
+        packed frames, without a Message or a list per direction)."""
+        lines, ids = self._lines, self._ids
+        prefix, last_ts = self._prefix, self._last_ts
+        n_classic = bits = worst = 0
+        for ts, ident, flags, n, data in rows:
+            if ts != last_ts:
+                self._stamp(ts)
+                prefix, last_ts = self._prefix, ts
+            key = ident | (1 << 31) if flags & ext_bit else ident
+            entry = ids.get(key) or self._entry(ident, bool(flags & ext_bit))
+            n_classic += 1
+            bits += entry[1][n]
+            worst += entry[2][n]
+            lines.append(prefix + entry[0] + data[:n].hex().upper() + (" R\n" if flags & rx_bit else " T\n"))
+        self.frames += n_classic
+        self.cycle_frames += n_classic
+        self.cycle_bits += bits
+        self.cycle_bits_worst += worst
+
     def _stamp(self, ts) -> None:
         """A new timestamp: the "(time) channel " prefix of its lines."""
         if ts is not None and ts > WALL_CLOCK:
@@ -133,11 +155,12 @@ class CanLog:
         self._prefix = f"({us // 1000000}.{us % 1000000:06d}) {self.channel} "
 
     def _id_entry(self, msg: can.Message) -> tuple:
+        return self._entry(msg.arbitration_id, bool(msg.is_extended_id))
+
+    def _entry(self, ident: int, ext: bool) -> tuple:
         """The "ID#" text and the frame's bits by data length, made once per identifier."""
-        ext = bool(msg.is_extended_id)
-        key = msg.arbitration_id | (1 << 31 if ext else 0)
-        entry = self._ids[key] = (f"{msg.arbitration_id:08X}#" if ext else f"{msg.arbitration_id:03X}#",
-                                  _BITS[ext], _BITS_WORST[ext])
+        entry = self._ids[ident | (1 << 31 if ext else 0)] = (f"{ident:08X}#" if ext else f"{ident:03X}#",
+                                                              _BITS[ext], _BITS_WORST[ext])
         return entry
 
     def fix_epoch(self) -> int:

@@ -315,6 +315,10 @@ class RunRecorder:
         c.bus_bits[k] = bits if s.bus_bits is None else s.bus_bits
         c.bus_bits_worst[k] = worst
         c.commit()
+        self._cycles_in(t)
+
+    def _cycles_in(self, t: float) -> None:
+        """The record's cycles are in up to run time t: the CAN log flushed, a chunk or segment written when due."""
         self._t_last = t
         self.canlog.mark(t)
         if t >= self._chunk_due:
@@ -369,14 +373,7 @@ class RunRecorder:
                 raise RecordError(f"cycle sample at t={float(t[done])} s: {err}") from None
             c.n += m
             done += m
-        self._t_last = t_last = float(t[-1])
-        self.canlog.mark(t_last)
-        if t_last >= self._chunk_due:
-            self._write_chunk()
-            self._chunk_due = t_last + self.chunk_seconds
-        if t_last >= self._segment_due:
-            self._roll_segment()
-            self._segment_due = t_last + self.segment_seconds
+        self._cycles_in(float(t[-1]))
 
     # --- sparse inputs ---------------------------------------------------------------------------------------
     def seam_frame(self, t: float, frame) -> None:

@@ -372,16 +372,6 @@ def _message_copy(msg):
 
 
 # ---- the writer's side ---------------------------------------------------------------------------------------
-class _Frame:
-    """What CanLog reads of a classic data frame."""
-    __slots__ = ("timestamp", "arbitration_id", "is_extended_id", "dlc", "data")
-    is_error_frame = is_remote_frame = is_fd = False
-
-    def __init__(self, timestamp, arbitration_id, is_extended_id, dlc, data):
-        self.timestamp, self.arbitration_id, self.is_extended_id, self.dlc, self.data = \
-            timestamp, arbitration_id, is_extended_id, dlc, data
-
-
 class _Writer:
     """Replays the run's batches on a RunRecorder."""
 
@@ -401,21 +391,12 @@ class _Writer:
         """Apply a batch; True once it held the close. Cycles wait (``_pending``) and go into the record a
         run of them at a time (``commit``): before any other operation, and when told."""
         rec = self.rec
-        frame, frames = rec.can_frame, rec.can_frames
+        frame, canlog = rec.can_frame, rec.canlog
         pending = self._pending
         for op in ops:
             tag = op[0]
-            if tag == "B":                             # classic frames, in order, a run of each direction at a time
-                run, rx = [], None
-                for ts, ident, flags, dlc, data in _FRAME.iter_unpack(op[1]):
-                    is_rx = bool(flags & _RX)
-                    if is_rx is not rx and run:
-                        frames(run, rx)
-                        run = []
-                    rx = is_rx
-                    run.append(_Frame(ts, ident, bool(flags & _EXT), dlc, data[:dlc]))
-                if run:
-                    frames(run, rx)
+            if tag == "B":                             # classic frames, in order
+                canlog.frames_flagged(_FRAME.iter_unpack(op[1]), _EXT, _RX)
                 continue
             if tag == "c":
                 if rec.cycles_started:
@@ -505,10 +486,7 @@ class _Writer:
         if flags & _TCP:
             cols["p_act"], cols["R_act"] = take(3), take(9).reshape(-1, 3, 3)
         else:
-            fk = self.kin.fk
-            poses = [fk(q) for q in cols["q_act"]]
-            cols["p_act"] = np.array([pose.p for pose in poses])
-            cols["R_act"] = np.array([pose.R for pose in poses])
+            cols["p_act"], cols["R_act"] = self.kin.fk_many(cols["q_act"])
         kinds, segments = self._kinds, self._segments
         cols["move"] = np.array([-1 if op[4] is None else op[4] for op in ops])
         cols["kind"] = np.array([kinds.get(op[5], OTHER) for op in ops])
