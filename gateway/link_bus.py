@@ -189,13 +189,14 @@ class LinkBus(can.BusABC):
         return None, False
 
     def recv(self, timeout: float | None = None) -> Message | None:
-        if timeout == 0 and not self._filters:
-            if not self._queue:
-                self.flush()
-                if not self.peer_closed:
-                    self._read(0.0)
-            return self._queue.popleft() if self._queue else None
-        return super().recv(timeout)
+        if self._filters:
+            return super().recv(timeout)
+        # BusABC.recv's loop and its log call per frame, without filters to apply: one wait, one frame
+        if not self._queue:
+            self.flush()
+            if not self.peer_closed:
+                self._read(timeout)
+        return self._queue.popleft() if self._queue else None
 
     def take_all(self) -> list[Message]:
         """Every frame already here, in order, without waiting (what ``recv(0)`` until None gives)."""

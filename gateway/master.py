@@ -651,7 +651,8 @@ class Master:
             left = deadline_wall - time.monotonic()
             if left <= 0:
                 break
-            self._receive(min(left, 0.05))
+            if self._receive(min(left, 0.05)) is not None:
+                self._drain()            # what came with it (a plant in another process sends a cycle at once)
             missing = [a.node for a in order if not a.seen and not a.lost]
         if cfg.realtime:
             self._missed(len(missing))

@@ -115,13 +115,11 @@ class ForkedPlant:
     def close(self) -> int | None:
         """Close the link (the child's signal to end), wait for the child; returns its exit code (killed after
         STOP_TIMEOUT: -9)."""
-        if self.exit_code is not None:
-            return self.exit_code
         if not self._pipes_given:                     # no record: the child's writer sees its pipe end
             self._pipes_given = True
             os.close(self._rec_write)
             os.close(self._reply_read)
-        self.link.shutdown()
+        self.link.shutdown()                          # (once: a second call does nothing)
         end = time.monotonic() + STOP_TIMEOUT
         while True:
             if self.poll() is not None:

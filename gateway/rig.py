@@ -342,7 +342,7 @@ class Rig:
             host = self.plant if isinstance(self.plant, ForkedPlant) else None
             self.recorder = RecorderProcess(Path(opt.out), robot=self.robot_name, nodes=opt.nodes,
                                             channel=self.spec.channel, bitrate=self.spec.bitrate or 1_000_000,
-                                            host=host, batch_cycles=10 if host else 50)
+                                            host=host, batch_cycles=20 if host else 50)
             return
         from gateway.record import RunRecorder
         self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel,

@@ -213,8 +213,8 @@ class RecorderProcess:
 
     def _send(self, ops: list) -> None:
         data = pickle.dumps(ops, protocol=pickle.HIGHEST_PROTOCOL)
+        data = _LEN.pack(len(data)) + data           # one write: each wakes the writer, ~20 µs here
         try:
-            os.write(self._fd, _LEN.pack(len(data)))
             view = memoryview(data)
             while view:
                 view = view[os.write(self._fd, view):]
