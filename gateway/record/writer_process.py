@@ -49,7 +49,7 @@ _QD, _TAU, _CODE, _CORR, _TCP = 1, 2, 4, 8, 16
 READY_WAIT = 120.0           # s for the writer to import and open the record; a bound for a hung writer only
 CLOSE_WAIT = 600.0           # s to finish the record and write the report
 PIPE_SIZE = 1 << 20          # bytes: Linux's limit for an unprivileged process
-COMMIT_CYCLES = 25           # cycles the writer gathers before it puts them into the record (one numpy write)
+COMMIT_CYCLES = 10           # cycles the writer gathers before it puts them into the record (one numpy write)
 
 
 class RecorderProcess:
