@@ -339,10 +339,12 @@ class Rig:
         if opt.record_process:
             from gateway.record.writer_process import RecorderProcess
             # a forked plant's process writes the record in its waits; otherwise a writer process of its own
+            # (there, the actual TCP's FK is this thread's: it waits for the drives longer than FK takes)
             host = self.plant if isinstance(self.plant, ForkedPlant) else None
             self.recorder = RecorderProcess(Path(opt.out), robot=self.robot_name, nodes=opt.nodes,
                                             channel=self.spec.channel, bitrate=self.spec.bitrate or 1_000_000,
-                                            host=host, batch_cycles=20 if host else 50)
+                                            host=host, batch_cycles=20 if host else 50,
+                                            fk=self.robot.kinematics().fk if host else None)
             return
         from gateway.record import RunRecorder
         self.recorder = RunRecorder(Path(opt.out), robot=self.robot, nodes=opt.nodes, channel=self.spec.channel,

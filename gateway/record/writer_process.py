@@ -63,9 +63,12 @@ class RecorderProcess:
     computes_tcp_act = True
 
     def __init__(self, out_dir: Path, *, robot: str, nodes, channel: str = "can0", bitrate: int | None = None,
-                 batch_cycles: int = 50, host=None):
-        """``host``: a process that runs a WriterLoop already (a ForkedPlant); None: a writer process of its own."""
+                 batch_cycles: int = 50, host=None, fk=None):
+        """``host``: a process that runs a WriterLoop already (a ForkedPlant); None: a writer process of its own.
+        ``fk``: FK of q_act (a Kinematics' ``fk``) to do here at ``spare()``, where the run's thread waits for the
+        drives anyway; None leaves it to the writer."""
         self.folder = Path(out_dir)
+        self._fk = fk
         self.batch_cycles = int(batch_cycles)
         self._end = _Spawned() if host is None else _Hosted(host)
         self._fd = self._end.fd
@@ -124,9 +127,12 @@ class RecorderProcess:
             if value is not None:
                 parts.append(value)
                 flags |= bit
-        if s.tcp_act is not None:
-            parts.append(s.tcp_act.p)
-            parts.append(s.tcp_act.R.ravel())
+        tcp = s.tcp_act
+        if tcp is None and self._fk is not None:
+            tcp = self._fk(s.q_act)
+        if tcp is not None:
+            parts.append(tcp.p)
+            parts.append(tcp.R.ravel())
             flags |= _TCP
         try:
             row = np.concatenate(parts).tobytes()
