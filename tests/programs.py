@@ -19,3 +19,10 @@ def program(name: str, instructions: str) -> str:
 
     The head ends on line 11, so the first instruction is on line 12."""
     return HEAD.format(name=name) + instructions.lstrip("\n")
+
+
+# a MOVJ to the start, then a short MOVL at 100 mm/s: ~1.1 s, a run two tests compare in two ways
+SHORT_WELD = """
+  - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
+  - MOVL: {pose: {xyz: [1100, -60, 450], rpy: [180, -25, 180]}, speed: 100}
+"""

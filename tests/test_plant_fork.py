@@ -12,12 +12,9 @@ import pytest
 from gateway.plant_fork import ForkedPlant
 from gateway.rig import Rig, RunOptions, plant_mode
 from gateway.bus import BusSpec
-from programs import program
+from programs import SHORT_WELD, program
 
-SHORT = program("fork", """
-  - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
-  - MOVL: {pose: {xyz: [1100, -60, 450], rpy: [180, -25, 180]}, speed: 100}
-""")
+SHORT = program("fork", SHORT_WELD)
 WELD = program("fork_weld", """
   - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
   - MOVL: {pose: {xyz: [1100, 100, 450], rpy: [180, -25, 180]}, speed: 50}

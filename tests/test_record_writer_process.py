@@ -19,13 +19,10 @@ from mcap.reader import make_reader
 from gateway.record import CycleSample, RecordError, RunRecorder
 from gateway.record.writer_process import RecorderProcess
 from gateway.rig import Rig, RunOptions
-from programs import program
+from programs import SHORT_WELD, program
 from robots import Pose
 
-SHORT = program("short", """
-  - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
-  - MOVL: {pose: {xyz: [1100, -60, 450], rpy: [180, -25, 180]}, speed: 100}
-""")
+SHORT = program("short", SHORT_WELD)
 LONG = program("long", """
   - MOVJ: {pose: {xyz: [1100, -100, 450], rpy: [180, -25, 180]}}
   - MOVL: {pose: {xyz: [1100, 100, 450], rpy: [180, -25, 180]}, speed: 5}
