@@ -205,8 +205,10 @@ class LinkBus(can.BusABC):
             while (msg := self.recv(0)) is not None:
                 out.append(msg)
             return out
-        if not self.peer_closed:
-            self._read(0.0)
+        if not self._queue:
+            self.flush()                 # what handling the last frames made goes out before more are handled
+            if not self.peer_closed:
+                self._read(0.0)
         out = list(self._queue)
         self._queue.clear()
         return out

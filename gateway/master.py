@@ -168,6 +168,7 @@ class Master:
         self._wired = hasattr(self.bus, "advance")
         self._missed_sync = 0
         self._pending = None               # (compute s, deadline): a cycle out, its feedback not yet in
+        self._compute = 0.0                # s spent on set-points since the last SYNC (the cycle's compute time)
         self._tx = FrameSender(self.bus)
         # the in-process virtual bus hands over what it holds in one call (no receive filters are set here)
         self._take_all = getattr(self.bus, "take_all", None)
@@ -517,6 +518,16 @@ class Master:
 
     def cycle_out(self, targets=None, torque_ff=None, *, raw=None) -> None:
         """The first half of ``cycle``: set-points out and SYNC (``cycle`` tells the arguments)."""
+        self.send_setpoints(targets, torque_ff, raw=raw)
+        self.send_sync()
+
+    def send_setpoints(self, targets=None, torque_ff=None, *, raw=None) -> None:
+        """The set-points (RPDOs) the drives take at the next SYNC, sent now (``cycle`` tells the arguments).
+
+        A loop may send the next cycle's set-points as soon as it has them, before this cycle's feedback is in
+        (``cycle_in``), as a master does that uses the whole cycle: the drives latch them at the next SYNC, and
+        a stop the feedback calls for then reaches them one cycle later."""
+        t_start = time.perf_counter()
         if targets is not None and not self.stopping:
             values = targets.tolist() if hasattr(targets, "tolist") else list(targets)
             if self._torque_mode:
@@ -533,7 +544,12 @@ class Master:
             for a, x in zip(self._order, values):
                 r = int(round(x / a.torque_per_mille))              # _clamp16, inline
                 a.torque_offset = -32768 if r < -32768 else (32767 if r > 32767 else r)
-        self._send_cycle()
+        self._send_rpdos()
+        self._compute += time.perf_counter() - t_start
+
+    def send_sync(self) -> None:
+        """SYNC: the drives take the set-points sent since the last one and answer (``cycle_in``)."""
+        self._send_cycle(send_rpdos=False)
 
     def cycle_in(self) -> Feedback:
         """The second half of ``cycle``: this cycle's feedback (TPDO), once every drive's is in or its deadline
@@ -546,32 +562,37 @@ class Master:
         self._send_cycle(send_rpdos)
         return self._finish_cycle()
 
-    def _send_cycle(self, send_rpdos: bool = True) -> None:
-        if self._pending is not None:
-            raise MasterError("cycle_out() twice without cycle_in(): the last cycle's feedback was not taken")
-        cfg = self.config
-        T = cfg.cycle
-        t_start = time.perf_counter()
-        if cfg.realtime:
-            ideal = self._t0_wall + (self.cycles + 1) * T
-            _sleep_until(ideal)
+    def _send_rpdos(self) -> None:
         if self.stopping:
             for a in self._order:
                 a.controlword = CW_QUICK_STOP if a.state in (State.OPERATION_ENABLED,) else a.controlword
+        # what self.send does per frame, in one loop
+        stamp = self._last_rx if not self.config.realtime else None
+        pack = self._rx_struct.pack
+        tx, tap = self._tx.send, self.tap
+        torque_mode = self._torque_mode
+        for a, cob in self._rpdo_of:
+            if torque_mode:
+                data = pack(a.controlword, a.target)
+            else:
+                data = pack(a.controlword, a.target, a.torque_offset)
+            msg = tx(cob, data, time.time() if stamp is None else stamp)
+            if tap is not None:
+                tap(msg, False)
+
+    def _send_cycle(self, send_rpdos: bool = True) -> None:
+        if self._pending is not None:
+            raise MasterError("SYNC twice without cycle_in(): the last cycle's feedback was not taken")
+        cfg = self.config
+        T = cfg.cycle
         if send_rpdos:
-            # what self.send does per frame, in one loop
-            stamp = self._last_rx if not cfg.realtime else None
-            pack = self._rx_struct.pack
-            tx, tap = self._tx.send, self.tap
-            torque_mode = self._torque_mode
-            for a, cob in self._rpdo_of:
-                if torque_mode:
-                    data = pack(a.controlword, a.target)
-                else:
-                    data = pack(a.controlword, a.target, a.torque_offset)
-                msg = tx(cob, data, time.time() if stamp is None else stamp)
-                if tap is not None:
-                    tap(msg, False)
+            t0 = time.perf_counter()
+            self._send_rpdos()
+            self._compute += time.perf_counter() - t0
+        if cfg.realtime:
+            ideal = self._t0_wall + (self.cycles + 1) * T
+            _sleep_until(ideal)
+        t_start = time.perf_counter()
         for a in self._order:
             a.seen = False
         self.cycles += 1
@@ -585,7 +606,8 @@ class Master:
             self.t = self.cycles * T
             self.send(SYNC_COB_ID, b"", self.t)
             deadline_wall = time.monotonic() + cfg.tpdo_timeout
-        self._pending = (time.perf_counter() - t_start, deadline_wall)
+        self._pending = (time.perf_counter() - t_start + self._compute, deadline_wall)
+        self._compute = 0.0
 
     def _finish_cycle(self) -> Feedback:
         if self._pending is None:

@@ -306,9 +306,6 @@ class Rig:
             # the drives take the arm over from the brakes holding its weight (gravity as torque offset)
             hold = self.robot.dynamics().gravity(master.feedback_positions) if opt.feedforward else None
             master.enable(hold_torque=hold)
-            if self.recorder is not None:
-                # boot, configuration, start and enabling: counted apart from the cycles of the program
-                self.recorder.boot_done()
             loop0 = time.perf_counter()
             t0 = master.t
             stop_reason = self._loop()
@@ -383,18 +380,25 @@ class Rig:
         cmd = runner.step(tracker.correction() if tracker is not None else None)
         target, tau_ff = ff.compute(cmd.q, cmd.qd, cmd.qdd)
         tau_link = ff.tau
+        master.send_setpoints(target, tau_ff)
+        if rec is not None:
+            # boot, configuration, start and enabling, up to the first SYNC of the program (and its set-points,
+            # sent in the enabling's last cycle): counted apart from the cycles of the program
+            rec.boot_done()
         while True:
-            master.cycle_out(target, tau_ff)
+            master.send_sync()                    # the drives take cmd's set-points and step
             if rec is not None:
                 rec.spare()
             # the next cycle's command while the drives step this one (in their process, or in cycle_in): it
-            # needs the command just sent, not this cycle's feedback (its pose and seam frames come a cycle later)
+            # needs the command just sent, not this cycle's feedback (its pose and seam frames come a cycle later);
+            # its set-points go out at once, for the next SYNC, so the drives' answer is all that is left to wait for
             correction = None
             if tracker is not None:
                 tracker.sent(master.t, cmd)
                 correction = tracker.correction()
             nxt = runner.step(correction)
             nxt_target, nxt_tau_ff = ff.compute(nxt.q, nxt.qd, nxt.qdd)
+            master.send_setpoints(nxt_target, nxt_tau_ff)
             fb = master.cycle_in()
             if tracker is not None:
                 # the sensor is on the real arm: its pose from the encoders less the model's gear wind-up
