@@ -398,7 +398,8 @@ class Rig:
                 correction = tracker.correction()
             nxt = runner.step(correction)
             nxt_target, nxt_tau_ff = ff.compute(nxt.q, nxt.qd, nxt.qdd)
-            master.send_setpoints(nxt_target, nxt_tau_ff)
+            if not (cmd.done and tail + 1 >= opt.extra_cycles):      # no SYNC follows the last cycle
+                master.send_setpoints(nxt_target, nxt_tau_ff)
             fb = master.cycle_in()
             if tracker is not None:
                 # the sensor is on the real arm: its pose from the encoders less the model's gear wind-up
