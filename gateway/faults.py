@@ -57,10 +57,10 @@ def parse(spec: str):
     m = re.fullmatch(rf"drop:({_NUM}(?:,{_NUM})*)@(\d+(?:\.\d+)?)", text)
     if m:
         return Drop(frozenset(int(x, 0) for x in m[1].split(",")), float(m[2]))
-    m = re.fullmatch(rf"silence:(\d+)@(\d+(?:\.\d+)?)", text)
+    m = re.fullmatch(r"silence:(\d+)@(\d+(?:\.\d+)?)", text)
     if m:
         return Drop(node_cob_ids(int(m[1])), float(m[2]))
-    m = re.fullmatch(rf"collide:(\d+):(-?\d+(?:\.\d+)?)@(\d+(?:\.\d+)?)(?:\+(\d+(?:\.\d+)?))?", text)
+    m = re.fullmatch(r"collide:(\d+):(-?\d+(?:\.\d+)?)@(\d+(?:\.\d+)?)(?:\+(\d+(?:\.\d+)?))?", text)
     if m:
         return Collide(int(m[1]), float(m[2]), float(m[3]), float(m[4]) if m[4] else 0.2)
     raise FaultSpecError(f"fault {spec!r}: expected drop:COBID[,COBID]@T, silence:NODE@T or "

@@ -10,7 +10,6 @@ user's) exactly as they talk to each other. It builds each receiver's copy by fi
 from __future__ import annotations
 
 import queue
-import threading
 import time
 
 from can import CanOperationError, Message
