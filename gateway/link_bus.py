@@ -179,11 +179,16 @@ class LinkBus(can.BusABC):
                 k += 16 * joints
                 self.state_received = PlantState(stamp, values[:joints], values[joints:])
 
-    def _recv_internal(self, timeout: Optional[float]):
+    def _refill(self, timeout: float | None) -> None:
+        """With nothing queued: send what this end holds (the peer may be waiting for it, or handling the last
+        frames made it), then wait up to ``timeout`` s for more."""
         if not self._queue:
-            self.flush()                 # the peer may be waiting for what this end holds
+            self.flush()
             if not self.peer_closed:
                 self._read(timeout)
+
+    def _recv_internal(self, timeout: Optional[float]):
+        self._refill(timeout)
         if self._queue:
             return self._queue.popleft(), False
         return None, False
@@ -192,10 +197,7 @@ class LinkBus(can.BusABC):
         if self._filters:
             return super().recv(timeout)
         # BusABC.recv's loop and its log call per frame, without filters to apply: one wait, one frame
-        if not self._queue:
-            self.flush()
-            if not self.peer_closed:
-                self._read(timeout)
+        self._refill(timeout)
         return self._queue.popleft() if self._queue else None
 
     def take_all(self) -> list[Message]:
@@ -205,10 +207,7 @@ class LinkBus(can.BusABC):
             while (msg := self.recv(0)) is not None:
                 out.append(msg)
             return out
-        if not self._queue:
-            self.flush()                 # what handling the last frames made goes out before more are handled
-            if not self.peer_closed:
-                self._read(0.0)
+        self._refill(0.0)
         out = list(self._queue)
         self._queue.clear()
         return out

@@ -586,9 +586,7 @@ class Master:
         cfg = self.config
         T = cfg.cycle
         if send_rpdos:
-            t0 = time.perf_counter()
-            self._send_rpdos()
-            self._compute += time.perf_counter() - t0
+            self.send_setpoints()                  # the targets as they are
         if cfg.realtime:
             ideal = self._t0_wall + (self.cycles + 1) * T
             _sleep_until(ideal)

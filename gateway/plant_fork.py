@@ -50,8 +50,7 @@ class ForkedPlant:
 
     def __init__(self, plant, plant_link: LinkBus, run_sock, *, channel: str):
         """``plant``: started, on ``plant_link`` (or on a bus wrapping it); ``run_sock``: the link's other socket."""
-        self.n = len(plant.q)
-        self._q0 = plant.q
+        self._q0 = plant.q                           # where the links are until the child's first state
         self.exit_code: int | None = None
         plant.peripherals.append(StatePublisher(plant_link))
         # the record's pipes: batches to the child, its replies back (see writer_pipes)
@@ -105,7 +104,7 @@ class ForkedPlant:
     @property
     def qd(self) -> np.ndarray:
         s = self.link.state_received
-        return np.zeros(self.n) if s is None else np.array(s.qd)
+        return np.zeros_like(self._q0) if s is None else np.array(s.qd)
 
     def state_at(self, stamp: float, timeout: float) -> PlantState | None:
         """The state the child sent for the SYNC stamped ``stamp`` (it comes with that SYNC's TPDOs)."""
