@@ -220,15 +220,14 @@ class RunRecorder:
             self._mcap.add_metadata("hil_run", {"meta": meta_json(self.meta), "segment": str(len(self._files) - 1)})
             self._meta_written = True
 
-    def _start(self, s: CycleSample) -> None:
-        self._has_qd = s.qd_cmd is not None
-        self._has_tau = s.tau_cmd is not None
-        self._has_code = s.error_code is not None
+    def _start(self, t: float, has_qd: bool, has_tau: bool, has_code: bool) -> None:
+        """The first cycle (at run time t) fixes which optional columns every cycle gives."""
+        self._has_qd, self._has_tau, self._has_code = has_qd, has_tau, has_code
         self._layout = CycleLayout(self._channels, self.joint_names, self.nodes, world_frame=self.world_frame,
                                    has_qd_cmd=self._has_qd, has_tau_cmd=self._has_tau)
-        self._chunk_due = s.t + self.chunk_seconds
+        self._chunk_due = t + self.chunk_seconds
         if self.segment_seconds is not None:
-            self._segment_due = s.t + self.segment_seconds
+            self._segment_due = t + self.segment_seconds
         self._wall0 = time.perf_counter()
 
     # --- what the rig asks of a recorder in this process or in a writer process (writer_process.py) -------------
@@ -272,7 +271,7 @@ class RunRecorder:
         if not t > self._t_last:
             raise RecordError(f"cycle sample at t={t!r} s: not after the previous cycle at t={self._t_last!r} s")
         if self._layout is None:
-            self._start(s)
+            self._start(t, s.qd_cmd is not None, s.tau_cmd is not None, s.error_code is not None)
         c = self._c
         k = c.next_row()
         try:
@@ -328,16 +327,12 @@ class RunRecorder:
             self._roll_segment()
             self._segment_due = t + self.segment_seconds
 
-    @property
-    def cycles_started(self) -> bool:
-        """Whether the first cycle is in (``add_cycles`` takes the rest)."""
-        return self._layout is not None
-
     def add_cycles(self, cols: dict, counts) -> None:
         """Several cycles at once, as ``cycle`` of each in order (a writer process's batch): ``cols`` maps column
         names (those of ``cycle``'s sample, tcp_cmd/tcp_act as p_/R_ arrays) to arrays of K rows, ``counts``
-        is (K, 3): each cycle's logged (frames, bits, worst-case bits). The first cycle of a record goes
-        through ``cycle``. The chunk or segment that falls due in the block is written after the block."""
+        is (K, 3): each cycle's logged (frames, bits, worst-case bits). A record's first block, as its first
+        ``cycle`` would, fixes which optional columns every cycle gives. The chunk or segment that falls due in
+        the block is written after the block."""
         if self.closed:
             raise RecordError("recorder: add_cycles() after close()")
         t = cols["t"]
@@ -345,7 +340,7 @@ class RunRecorder:
         if K == 0:
             return
         if self._layout is None:
-            raise RecordError("recorder: add_cycles() before the first cycle()")
+            self._start(float(t[0]), "qd_cmd" in cols, "tau_cmd" in cols, "error_code" in cols)
         if not (t[0] > self._t_last and (K == 1 or bool(np.all(np.diff(t) > 0)))):
             bad = int(np.argmax(np.diff(np.concatenate([[self._t_last], t])) <= 0))
             before = self._t_last if bad == 0 else float(t[bad - 1])

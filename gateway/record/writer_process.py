@@ -33,10 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robots import Pose
-
 from .errors import RecordError
-from .messages import OTHER
+from .messages import KINDS, OTHER, SEGMENTS
 from .sample import CycleSample, SeamSample
 
 _LEN = struct.Struct("<I")
@@ -390,8 +388,6 @@ class _Writer:
         self.rec = RunRecorder(Path(config["out_dir"]), robot=self.robot, nodes=config["nodes"],
                                channel=config["channel"], bitrate=config["bitrate"])
         self._pending: list = []                   # cycles to commit: (op, their bus counts)
-        from .messages import KINDS, SEGMENTS
-        self._kinds, self._segments = KINDS, SEGMENTS
 
     def ops(self, ops: list) -> bool:
         """Apply a batch; True once it held the close. Cycles wait (``_pending``) and go into the record a
@@ -405,13 +401,10 @@ class _Writer:
                 canlog.frames_flagged(_FRAME.iter_unpack(op[1]), _EXT, _RX)
                 continue
             if tag == "c":
-                if rec.cycles_started:
-                    # this cycle's bus use is what was logged since the last one: taken now, recorded later
-                    pending.append((op, rec.canlog.take_cycle_counts()))
-                    if len(pending) >= COMMIT_CYCLES:
-                        self.commit()
-                else:
-                    rec.cycle(self._sample(op))
+                # this cycle's bus use is what was logged since the last one: taken now, recorded later
+                pending.append((op, canlog.take_cycle_counts()))
+                if len(pending) >= COMMIT_CYCLES:
+                    self.commit()
                 continue
             self.commit()
             if tag == "s":
@@ -426,34 +419,6 @@ class _Writer:
             else:
                 raise RecordError(f"record writer: unknown operation {tag!r}")
         return False
-
-    def _sample(self, op) -> CycleSample:
-        _, t, row, flags, move, kind, segment, path_distance, arc_on, late, compute, bus_bits = op
-        v = np.frombuffer(row, dtype=float)
-        n = self.n
-        at = 0
-
-        def take(k):
-            nonlocal at
-            at += k
-            return v[at - k:at]
-        q_cmd, q_act, qd_act, tau_act = take(n), take(n), take(n), take(n)
-        statusword, mode = take(n).astype(np.int64), take(n).astype(np.int64)
-        ferr = take(n)
-        tcp_cmd = Pose.trusted(take(3).copy(), take(9).reshape(3, 3).copy())
-        qd_cmd = take(n) if flags & _QD else None
-        tau_cmd = take(n) if flags & _TAU else None
-        code = take(n).astype(np.int64) if flags & _CODE else None
-        corr = take(3) if flags & _CORR else None
-        if flags & _TCP:
-            tcp_act = Pose.trusted(take(3).copy(), take(9).reshape(3, 3).copy())
-        else:
-            tcp_act = self.kin.fk(q_act)
-        return CycleSample(t=t, q_cmd=q_cmd, q_act=q_act, qd_act=qd_act, tau_act=tau_act, statusword=statusword,
-                           mode=mode, following_error=ferr, tcp_cmd=tcp_cmd, tcp_act=tcp_act, correction=corr,
-                           move=move, kind=kind, segment=segment, path_distance=path_distance, arc_on=arc_on,
-                           late_frames=late, compute_time=compute, qd_cmd=qd_cmd, tau_cmd=tau_cmd, error_code=code,
-                           bus_bits=bus_bits)
 
     def commit(self) -> None:
         """The waiting cycles into the record, in runs of the same row layout."""
@@ -493,7 +458,7 @@ class _Writer:
             cols["p_act"], cols["R_act"] = take(3), take(9).reshape(-1, 3, 3)
         else:
             cols["p_act"], cols["R_act"] = self.kin.fk_many(cols["q_act"])
-        kinds, segments = self._kinds, self._segments
+        kinds, segments = KINDS, SEGMENTS
         cols["move"] = np.array([-1 if op[4] is None else op[4] for op in ops])
         cols["kind"] = np.array([kinds.get(op[5], OTHER) for op in ops])
         cols["segment"] = np.array([segments.get(op[6], OTHER) for op in ops])
