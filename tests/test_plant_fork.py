@@ -72,13 +72,6 @@ def test_the_forked_plant_writes_the_record_and_ends_with_the_run(both):
     assert not [e for _, e in result.summary["events"] if "plant process" in e]    # it ended with exit 0
 
 
-def _watch(rig, states, speeds):
-    def observe(cmd, fb, q):
-        states.append(fb.states)
-        speeds.append(float(np.abs(rig.plant.qd).max()))
-    return observe
-
-
 def test_a_fault_injected_into_the_forked_plant_quick_stops_every_axis(tmp_path, monkeypatch):
     final = {}
     stop_plant = Rig._stop_plant
@@ -90,9 +83,9 @@ def test_a_fault_injected_into_the_forked_plant_quick_stops_every_axis(tmp_path,
     monkeypatch.setattr(Rig, "_stop_plant", keep_final)
     path = tmp_path / "weld.yaml"
     path.write_text(WELD)
-    states, speeds = [], []
-    rig = Rig(RunOptions(program=path, out=None, extra_cycles=200, faults=("collide:2:-2600@2.5+0.3",)))
-    rig.options.__dict__["observer"] = _watch(rig, states, speeds)     # frozen options: the observer needs rig
+    speeds = []                           # the child's true speeds, as the run gets them each cycle
+    rig = Rig(RunOptions(program=path, out=None, extra_cycles=200, faults=("collide:2:-2600@2.5+0.3",),
+                         observer=lambda cmd, fb, q: speeds.append(float(np.abs(rig.plant.qd).max()))))
     result = rig.run()
     assert result.stop_reason is not None and "\n" not in result.stop_reason
     assert "node 2" in result.stop_reason and "0x8611" in result.stop_reason
